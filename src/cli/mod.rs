@@ -1,0 +1,91 @@
+//! The command-line shell: parses arguments with clap, loads files, calls the
+//! pure library and prints. Errors reach the user as one sentence on
+//! standard error with exit status 2; a closed pipe is success.
+
+pub mod predict;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use std::io::Write;
+use std::path::Path;
+use std::process::ExitCode;
+
+use crate::model::Coefficients;
+
+/// dustcake: what the dust cake on an ESP's plates does to its field.
+#[derive(Debug, Parser)]
+#[command(name = "dustcake", version, about, long_about = None, arg_required_else_help = true)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Reduced-model predictions (Chapter 6) for a diameter, field and depth, or a grid of them.
+    Predict(predict::PredictArgs),
+}
+
+/// How a command ended, beyond success and error.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Outcome {
+    /// Everything asked for was computed.
+    Complete,
+    /// Some points gave no number (non-physical); the rest were printed.
+    Partial,
+}
+
+/// Exit status for bad input and failures.
+pub const EXIT_ERROR: u8 = 2;
+/// Exit status when a sweep printed some points and refused others.
+pub const EXIT_PARTIAL: u8 = 1;
+
+/// Parses the command line, runs it and turns the result into an exit code.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    let result = run(cli, &mut out).and_then(|outcome| {
+        out.flush().context("cannot write to standard output")?;
+        Ok(outcome)
+    });
+    match result {
+        Ok(Outcome::Complete) => ExitCode::SUCCESS,
+        Ok(Outcome::Partial) => ExitCode::from(EXIT_PARTIAL),
+        Err(error) if is_broken_pipe(&error) => ExitCode::SUCCESS,
+        Err(error) => {
+            eprintln!("dustcake: error: {error:#}");
+            ExitCode::from(EXIT_ERROR)
+        }
+    }
+}
+
+fn is_broken_pipe(error: &anyhow::Error) -> bool {
+    error.chain().any(|cause| {
+        cause
+            .downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
+}
+
+/// Runs one parsed command, writing its output to `out`.
+pub fn run(cli: Cli, out: &mut impl Write) -> anyhow::Result<Outcome> {
+    match cli.command {
+        Command::Predict(args) => predict::run(&args, out),
+    }
+}
+
+/// Loads a coefficient set from a file, or the compiled-in thesis set.
+pub fn load_coefficients(path: Option<&Path>) -> anyhow::Result<Coefficients> {
+    match path {
+        None => Ok(Coefficients::thesis()),
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read coefficient file '{}'", path.display()))?;
+            Coefficients::from_toml_str(&text)
+                .with_context(|| format!("cannot use coefficient file '{}'", path.display()))
+        }
+    }
+}

@@ -1,0 +1,4 @@
+//! Whole-command tests: each runs the real `dustcake` binary.
+
+mod common;
+mod predict;
