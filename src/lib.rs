@@ -9,5 +9,6 @@
 //! [`units`] and never get imported by the physics rooms.
 
 pub mod cli;
+pub mod deposit;
 pub mod model;
 pub mod units;

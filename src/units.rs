@@ -120,6 +120,36 @@ pub const DENSITY: Kind = Kind {
     example: "2500kg/m3",
 };
 
+/// Deposition rate as a particle flux onto the plate, SI per m^2 per s.
+/// Table 6.3 quotes 1.56e7 particles/cm^2/min.
+pub const PARTICLE_RATE: Kind = Kind {
+    name: "particle deposition rate",
+    si_unit: "1/(m2 s)",
+    units: &[
+        ("/m2/s", Scale::Times(1.0)),
+        ("/cm2/min", Scale::Times(1e4 / 60.0)),
+        ("/cm2/s", Scale::Times(1e4)),
+        ("/m2/min", Scale::Per(60.0)),
+        ("particles/cm2/min", Scale::Times(1e4 / 60.0)),
+        ("particles/m2/s", Scale::Times(1.0)),
+    ],
+    example: "1.56e7/cm2/min",
+};
+
+/// Deposition rate as a mass flux onto the plate, kg per m^2 per s.
+pub const MASS_RATE: Kind = Kind {
+    name: "mass deposition rate",
+    si_unit: "kg/(m2 s)",
+    units: &[
+        ("kg/m2/s", Scale::Times(1.0)),
+        ("g/m2/s", Scale::Per(1e3)),
+        ("g/m2/min", Scale::Per(6e4)),
+        ("kg/m2/h", Scale::Per(3600.0)),
+        ("mg/cm2/min", Scale::Per(6e3)),
+    ],
+    example: "1g/m2/s",
+};
+
 /// Dimensionless numbers (fractions, ratios).
 pub const RATIO: Kind = Kind {
     name: "dimensionless number",
@@ -487,6 +517,14 @@ mod tests {
         assert!(close(parse_positive("60min", TIME).unwrap(), 3600.0));
         assert!(close(parse_positive("1h", TIME).unwrap(), 3600.0));
         assert!(close(parse_positive("2.5g/cm3", DENSITY).unwrap(), 2500.0));
+    }
+
+    #[test]
+    fn deposition_rates_convert() {
+        // Table 6.3: 1.56e7 per cm^2 per min = 1.56e7 * 1e4 / 60 per m^2 per s = 2.6e9.
+        assert!((parse_positive("1.56e7/cm2/min", PARTICLE_RATE).unwrap() - 2.6e9).abs() < 1e-3);
+        assert!(close(parse_positive("1g/m2/s", MASS_RATE).unwrap(), 1e-3));
+        assert!(close(parse_positive("3.6kg/m2/h", MASS_RATE).unwrap(), 1e-3));
     }
 
     #[test]

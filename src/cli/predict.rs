@@ -441,7 +441,10 @@ pub fn write_csv(
                 let mut errors = String::new();
                 let comparison_values = [p.conductivity.mechanistic, p.conductivity.batchelor_obrien];
                 let explicit = models.iter().map(|&model| p.conductivity.get(model));
-                let shown = comparison_values.iter().take(if comparisons { 2 } else { 0 }).map(|&v| Ok(v));
+                let shown = comparison_values
+                    .iter()
+                    .take(if comparisons { 2 } else { 0 })
+                    .map(|&v| Ok(v));
                 for sigma in explicit.chain(shown) {
                     match sigma {
                         Ok(sigma) => {

@@ -330,27 +330,79 @@ impl Inputs {
 /// with `p = 1` (previous, empirical) or `p = 2` (modified).
 pub fn conductivity(model: ConductivityModel, inputs: &Inputs, coefficients: &Coefficients) -> Result<f64, ModelError> {
     inputs.check()?;
-    let Inputs {
-        diameter_m: d,
-        field_v_per_m: e,
-        depth_m,
-        sigma_particle_s_per_m: sigma_m,
-    } = *inputs;
+    let law = depth_law(
+        model,
+        inputs.diameter_m,
+        inputs.field_v_per_m,
+        inputs.sigma_particle_s_per_m,
+        coefficients,
+    )?;
+    require_physical(model.equation(), "effective conductivity", law.at_depth(inputs.depth_m))
+}
+
+/// An explicit model's conductivity as a function of depth. Eq. 6.19's
+/// factor `x d^(2/3) E^(3/2) H/d + 1` is linear in H, so
+/// `sigma(H) = surface (1 + slope H)` with `slope = x d^(-1/3) E^(3/2)` [1/m].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DepthLaw {
+    /// Conductivity at the surface, H -> 0 [S/m].
+    pub surface_s_per_m: f64,
+    /// Relative growth per metre of depth [1/m].
+    pub slope_per_m: f64,
+}
+
+impl DepthLaw {
+    /// Conductivity at depth `depth_m` [S/m].
+    pub fn at_depth(&self, depth_m: f64) -> f64 {
+        self.surface_s_per_m * (1.0 + self.slope_per_m * depth_m)
+    }
+
+    /// Series resistance per unit area [ohm m^2] of a layer whose material
+    /// lies at depths `top_m..top_m + thickness_m`:
+    /// `int dH / (surface (1 + slope H)) = ln((1 + slope (top + t)) / (1 + slope top)) / (surface slope)`.
+    pub fn resistance_per_area(&self, top_m: f64, thickness_m: f64) -> f64 {
+        let base = self.surface_s_per_m * (1.0 + self.slope_per_m * top_m);
+        let growth = self.slope_per_m * thickness_m / (1.0 + self.slope_per_m * top_m);
+        // ln(1 + g) / g: a series where g is small (thin slices; also no
+        // depth effect, g = 0), where it is exact to g^4/5 < 2e-13 and cheap.
+        let log_ratio = if growth < 1e-3 {
+            1.0 - growth * (0.5 - growth * (1.0 / 3.0 - 0.25 * growth))
+        } else {
+            growth.ln_1p() / growth
+        };
+        thickness_m / base * log_ratio
+    }
+}
+
+/// The depth law of an explicit model at one diameter and field.
+pub fn depth_law(
+    model: ConductivityModel,
+    diameter_m: f64,
+    field_v_per_m: f64,
+    sigma_particle_s_per_m: f64,
+    coefficients: &Coefficients,
+) -> Result<DepthLaw, ModelError> {
+    require_positive("particle conductivity", sigma_particle_s_per_m, "S/m")?;
     let (c0, shape, phi_power) = match model {
         ConductivityModel::Previous => (coefficients.previous_c0(), coefficients.packing_fraction.shape, 1),
         ConductivityModel::Empirical => (coefficients.empirical.c0, coefficients.empirical.shape, 1),
         ConductivityModel::Modified => (coefficients.modified.c0, coefficients.modified.shape, 2),
     };
+    let d = diameter_m;
+    let e = field_v_per_m;
     let phi = shape_factor(d, e, &shape, model.equation())?;
     let ContactDiameter { v, w, .. } = coefficients.contact_diameter;
-    let sigma = sigma_m
+    let surface = sigma_particle_s_per_m
         * c0
         * phi.powi(phi_power)
         * coordination_factor(phi, &coefficients.coordination)
         * (v * e * e * d + w).cbrt()
-        / d.cbrt()
-        * depth_factor(d, e, depth_m, coefficients);
-    require_physical(model.equation(), "effective conductivity", sigma)
+        / d.cbrt();
+    let surface_s_per_m = require_physical(model.equation(), "surface conductivity", surface)?;
+    Ok(DepthLaw {
+        surface_s_per_m,
+        slope_per_m: coefficients.depth.x * e.powf(1.5) / d.cbrt(),
+    })
 }
 
 /// The mechanistic form, Eq. 6.20 with the three sub-models composed:

@@ -203,13 +203,45 @@ fn previous_and_mechanistic_differ_only_by_where_z_is_evaluated() {
 }
 
 #[test]
+fn depth_law_matches_eq_6_19_and_integrates_exactly() {
+    let c = Coefficients::thesis();
+    let (d, e) = (1e-5, 1e6);
+    let law = depth_law(ConductivityModel::Modified, d, e, 1.0, &c).unwrap();
+    // slope = x d^(-1/3) E^(3/2) by hand: 4.382e-11 / 0.021544 * 1e9 = 2.0339 1/m.
+    assert!(rel(law.slope_per_m, 4.382e-11 / 1e-5f64.cbrt() * 1e9) < 1e-12);
+    for depth in [1e-5, 1e-4, 1e-2] {
+        let direct = conductivity(ConductivityModel::Modified, &inputs(d, e, depth / d), &c).unwrap();
+        assert!(rel(law.at_depth(depth), direct) < 1e-12);
+    }
+    // Resistance of 0..H against a midpoint sum of 10^5 thin slices.
+    let (top, thickness) = (2e-3, 5e-3);
+    let slices = 100_000;
+    let slice = thickness / slices as f64;
+    let summed: f64 = (0..slices)
+        .map(|k| slice / law.at_depth(top + (k as f64 + 0.5) * slice))
+        .sum();
+    assert!(rel(law.resistance_per_area(top, thickness), summed) < 1e-9);
+    // With no depth effect, a plain H / sigma, also through the series branch.
+    let flat = DepthLaw {
+        surface_s_per_m: 2.0,
+        slope_per_m: 0.0,
+    };
+    assert!(rel(flat.resistance_per_area(1.0, 3.0), 1.5) < 1e-15);
+}
+
+#[test]
 fn conductivity_scales_with_particle_conductivity() {
     let c = Coefficients::thesis();
     let mut one = inputs(1e-5, 1e5, 10.0);
     let a = predict(&one, &c).unwrap();
     one.sigma_particle_s_per_m = 1e-7;
     let b = predict(&one, &c).unwrap();
-    assert!(rel(b.conductivity.modified.unwrap(), 1e-7 * a.conductivity.modified.unwrap()) < 1e-12);
+    assert!(
+        rel(
+            b.conductivity.modified.unwrap(),
+            1e-7 * a.conductivity.modified.unwrap()
+        ) < 1e-12
+    );
 }
 
 #[test]
@@ -255,7 +287,13 @@ fn one_model_leaving_its_region_does_not_hide_the_others() {
     let p = predict(&inputs(1e-4, 1e3, 10.0), &c).unwrap();
     assert!(rel(p.structure.packing_fraction, 0.619 * 0.149) < 0.01);
     assert!(p.conductivity.previous.is_ok() && p.conductivity.modified.is_ok());
-    assert!(matches!(p.conductivity.empirical, Err(ModelError::NonPhysicalShapeFactor { equation: "Eq. 6.21", .. })));
+    assert!(matches!(
+        p.conductivity.empirical,
+        Err(ModelError::NonPhysicalShapeFactor {
+            equation: "Eq. 6.21",
+            ..
+        })
+    ));
     assert!(!p.conductivity.all_ok());
     assert_eq!(p.validity, Validity::Extrapolated);
 }
