@@ -11,4 +11,5 @@
 pub mod cli;
 pub mod deposit;
 pub mod model;
+pub mod plot;
 pub mod units;

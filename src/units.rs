@@ -472,6 +472,63 @@ impl fmt::Display for Si {
     }
 }
 
+/// Display units for lengths, largest first.
+pub const LENGTH_DISPLAY: &[(&str, f64)] = &[("m", 1.0), ("mm", 1e-3), ("µm", 1e-6), ("nm", 1e-9)];
+/// Display units for fields: kV/cm, as operators quote them.
+pub const FIELD_DISPLAY: &[(&str, f64)] = &[("kV/cm", 1e5), ("V/cm", 1e2)];
+/// Display units for times.
+pub const TIME_DISPLAY: &[(&str, f64)] = &[("h", 3600.0), ("min", 60.0), ("s", 1.0), ("ms", 1e-3)];
+
+/// A value shown in the largest display unit that keeps its number at or
+/// above 1, to four significant figures without trailing zeros: `10 µm`,
+/// `4.5 kV/cm`. Values below every unit use the smallest.
+#[derive(Debug, Clone, Copy)]
+pub struct Pretty(pub f64, pub &'static [(&'static str, f64)]);
+
+impl fmt::Display for Pretty {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let Pretty(value, choices) = *self;
+        let Some(&(unit, factor)) = choices
+            .iter()
+            .find(|(_, factor)| value.abs() >= *factor * (1.0 - 1e-12))
+            .or(choices.last())
+        else {
+            return write!(f, "{value}");
+        };
+        let scaled = value / factor;
+        if !scaled.is_finite() || scaled.abs() >= 1e4 || (scaled != 0.0 && scaled.abs() < 1e-3) {
+            return write!(f, "{scaled:.3e} {unit}");
+        }
+        let decimals = (3 - scaled.abs().max(1e-300).log10().floor() as i32).max(0) as usize;
+        let text = format!("{scaled:.decimals$}");
+        let text = if text.contains('.') {
+            text.trim_end_matches('0').trim_end_matches('.')
+        } else {
+            &text
+        };
+        write!(f, "{text} {unit}")
+    }
+}
+
+/// A number in scientific notation with four significant figures (`1.56e7`),
+/// plain between 0.01 and 10^4.
+#[derive(Debug, Clone, Copy)]
+pub struct Sci(pub f64);
+
+impl fmt::Display for Sci {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let text = Si(self.0, "").to_string();
+        match text.split_once('e') {
+            Some((mantissa, exponent)) => {
+                let mantissa = mantissa.trim_end_matches('0').trim_end_matches('.');
+                write!(f, "{mantissa}e{exponent}")
+            }
+            None if text.contains('.') => f.write_str(text.trim_end_matches('0').trim_end_matches('.')),
+            None => f.write_str(&text),
+        }
+    }
+}
+
 /// Converts a resistivity in ohm m to ohm cm, the unit operators quote.
 pub fn ohm_m_to_ohm_cm(resistivity_ohm_m: f64) -> f64 {
     resistivity_ohm_m * 100.0
@@ -593,6 +650,20 @@ mod tests {
         assert!((middle - 10.0).abs() < 1e-12);
         assert_eq!(Depth::parse_sweep("5d,10d").unwrap().len(), 2);
         assert!(Depth::parse_sweep("1d..1mm:3").is_err());
+    }
+
+    #[test]
+    fn pretty_display_picks_the_unit_an_operator_reads() {
+        assert_eq!(Pretty(1e-5, LENGTH_DISPLAY).to_string(), "10 µm");
+        assert_eq!(Pretty(0.15, LENGTH_DISPLAY).to_string(), "150 mm");
+        assert_eq!(Pretty(1e6, FIELD_DISPLAY).to_string(), "10 kV/cm");
+        assert_eq!(Pretty(4.5e5, FIELD_DISPLAY).to_string(), "4.5 kV/cm");
+        assert_eq!(Pretty(3600.0, TIME_DISPLAY).to_string(), "1 h");
+        assert_eq!(Pretty(2.5e-6, LENGTH_DISPLAY).to_string(), "2.5 µm");
+        assert_eq!(Sci(1.56e7).to_string(), "1.56e7");
+        assert_eq!(Sci(2e-9).to_string(), "2e-9");
+        assert_eq!(Sci(0.8).to_string(), "0.8");
+        assert_eq!(Sci(1.0).to_string(), "1");
     }
 
     #[test]

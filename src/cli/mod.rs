@@ -2,6 +2,7 @@
 //! pure library and prints. Errors reach the user as one sentence on
 //! standard error with exit status 2; a closed pipe is success.
 
+pub mod decay;
 pub mod predict;
 
 use anyhow::Context;
@@ -26,6 +27,8 @@ pub struct Cli {
 pub enum Command {
     /// Reduced-model predictions (Chapter 6) for a diameter, field and depth, or a grid of them.
     Predict(predict::PredictArgs),
+    /// Field deterioration as the deposit grows: E*/E over time, when to rap, back-corona risk.
+    Decay(decay::DecayArgs),
 }
 
 /// How a command ended, beyond success and error.
@@ -74,6 +77,7 @@ fn is_broken_pipe(error: &anyhow::Error) -> bool {
 pub fn run(cli: Cli, out: &mut impl Write) -> anyhow::Result<Outcome> {
     match cli.command {
         Command::Predict(args) => predict::run(&args, out),
+        Command::Decay(args) => decay::run(&args, out),
     }
 }
 
@@ -88,4 +92,22 @@ pub fn load_coefficients(path: Option<&Path>) -> anyhow::Result<Coefficients> {
                 .with_context(|| format!("cannot use coefficient file '{}'", path.display()))
         }
     }
+}
+
+/// Writes `bytes` to `path` through a temporary file in the same folder and a
+/// rename, so a failure never leaves a half-written file behind.
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    let folder = match path.parent() {
+        Some(parent) if !parent.as_os_str().is_empty() => parent,
+        _ => Path::new("."),
+    };
+    let name = path
+        .file_name()
+        .with_context(|| format!("'{}' is not a file name", path.display()))?;
+    let temporary = folder.join(format!(".{}.dustcake-partial", name.to_string_lossy()));
+    std::fs::write(&temporary, bytes).with_context(|| format!("cannot write '{}'", path.display()))?;
+    std::fs::rename(&temporary, path).with_context(|| {
+        let _ = std::fs::remove_file(&temporary);
+        format!("cannot write '{}'", path.display())
+    })
 }

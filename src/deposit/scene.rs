@@ -58,8 +58,8 @@ impl DepositionRate {
 impl fmt::Display for DepositionRate {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            DepositionRate::Particles(value) => write!(f, "{}/cm2/min", units::Si(value * 60.0 / 1e4, "").0),
-            DepositionRate::Mass(value) => write!(f, "{}g/m2/s", value * 1e3),
+            DepositionRate::Particles(value) => write!(f, "{} /cm2/min", units::Sci(value * 60.0 / 1e4)),
+            DepositionRate::Mass(value) => write!(f, "{} g/m2/s", units::Sci(value * 1e3)),
         }
     }
 }

@@ -1,4 +1,5 @@
 //! Whole-command tests: each runs the real `dustcake` binary.
 
 mod common;
+mod decay;
 mod predict;

@@ -247,7 +247,12 @@ fn bad_inputs_are_refused_with_one_clear_sentence() {
         // pointer to --help.
         let lines: Vec<&str> = stderr
             .lines()
-            .filter(|l| !l.trim().is_empty() && !l.contains("[possible values") && !l.contains("try '--help'"))
+            .filter(|l| {
+                !l.trim().is_empty()
+                    && !l.contains("[possible values")
+                    && !l.contains("try '--help'")
+                    && !l.contains("tip:")
+            })
             .collect();
         assert_eq!(lines.len(), 1, "{args:?}: {stderr}");
     }
