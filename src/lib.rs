@@ -12,4 +12,5 @@ pub mod cli;
 pub mod deposit;
 pub mod model;
 pub mod plot;
+pub mod tui;
 pub mod units;

@@ -15,11 +15,11 @@ use crate::model::Coefficients;
 
 /// dustcake: what the dust cake on an ESP's plates does to its field.
 #[derive(Debug, Parser)]
-#[command(name = "dustcake", version, about, long_about = None, arg_required_else_help = true)]
+#[command(name = "dustcake", version, about, long_about = None)]
 pub struct Cli {
-    /// What to do.
+    /// What to do; without one, the terminal UI opens (when standard output is a terminal).
     #[command(subcommand)]
-    pub command: Command,
+    pub command: Option<Command>,
 }
 
 /// The subcommands.
@@ -29,6 +29,29 @@ pub enum Command {
     Predict(predict::PredictArgs),
     /// Field deterioration as the deposit grows: E*/E over time, when to rap, back-corona risk.
     Decay(decay::DecayArgs),
+    /// The interactive terminal UI (also plain `dustcake` on a terminal).
+    Tui(TuiArgs),
+}
+
+/// Arguments of `dustcake tui`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct TuiArgs {
+    /// The scene to open: a built-in preset or a TOML file.
+    #[arg(long, default_value = crate::deposit::scene::DEFAULT_PRESET)]
+    pub preset: String,
+}
+
+fn run_tui(args: &TuiArgs) -> anyhow::Result<Outcome> {
+    use std::io::IsTerminal;
+    if !std::io::stdout().is_terminal() {
+        anyhow::bail!(
+            "the terminal UI needs a terminal on standard output; use 'dustcake predict' or 'dustcake decay' in scripts"
+        );
+    }
+    let (scene, base) = decay::load_scene(&args.preset)?;
+    let coefficients = decay::scene_coefficients(&scene, base.as_deref())?;
+    crate::tui::run(scene, coefficients)?;
+    Ok(Outcome::Complete)
 }
 
 /// How a command ended, beyond success and error.
@@ -76,8 +99,23 @@ fn is_broken_pipe(error: &anyhow::Error) -> bool {
 /// Runs one parsed command, writing its output to `out`.
 pub fn run(cli: Cli, out: &mut impl Write) -> anyhow::Result<Outcome> {
     match cli.command {
-        Command::Predict(args) => predict::run(&args, out),
-        Command::Decay(args) => decay::run(&args, out),
+        Some(Command::Predict(args)) => predict::run(&args, out),
+        Some(Command::Decay(args)) => decay::run(&args, out),
+        Some(Command::Tui(args)) => run_tui(&args),
+        None => {
+            use std::io::IsTerminal;
+            if std::io::stdout().is_terminal() {
+                run_tui(&TuiArgs {
+                    preset: crate::deposit::scene::DEFAULT_PRESET.to_string(),
+                })
+            } else {
+                use clap::CommandFactory;
+                anyhow::bail!(
+                    "no command given and standard output is not a terminal; try one of these:\n{}",
+                    Cli::command().render_help()
+                )
+            }
+        }
     }
 }
 

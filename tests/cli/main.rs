@@ -3,3 +3,4 @@
 mod common;
 mod decay;
 mod predict;
+mod tui;

@@ -1,0 +1,168 @@
+//! Screen tests on ratatui's TestBackend: what a plant engineer would read
+//! on the screen, checked in the buffer.
+
+use ratatui::Terminal;
+use ratatui::backend::TestBackend;
+
+use super::app::{Action, App, Field, update};
+use super::ui::render;
+use crate::deposit::Scene;
+use crate::model::Coefficients;
+
+fn app() -> App {
+    App::new(Scene::default(), Coefficients::thesis(), App::built_in_presets())
+}
+
+/// The screen as lines of text.
+fn screen(app: &App, width: u16, height: u16) -> Vec<String> {
+    let mut terminal = Terminal::new(TestBackend::new(width, height)).unwrap();
+    terminal.draw(|frame| render(frame, app)).unwrap();
+    let buffer = terminal.backend().buffer();
+    (0..height)
+        .map(|y| {
+            (0..width)
+                .map(|x| buffer[(x, y)].symbol().to_string())
+                .collect::<String>()
+        })
+        .collect()
+}
+
+fn contains(lines: &[String], needle: &str) -> bool {
+    lines.iter().any(|line| line.contains(needle))
+}
+
+fn assert_main_screen(lines: &[String]) {
+    let text = lines.join("\n");
+    // Title, the scene panel with units, the predictions of Table 6.3
+    // (rho 0.5830 and z 5.529: physics.md's table), the three models with
+    // validity in words, the decay panel and its events, the jobs panel.
+    for needle in [
+        "dustcake",
+        "scene table-6.3",
+        "diameter",
+        "10 µm",
+        "10 kV/cm",
+        "2e-9 S/m",
+        "1.56e7 /cm2/min",
+        "0.5830",
+        "5.529",
+        "previous",
+        "empirical",
+        "modified",
+        "in range",
+        "decay · constant-voltage",
+        "rap by",
+        "jobs",
+    ] {
+        assert!(contains(lines, needle), "missing '{needle}' in\n{text}");
+    }
+}
+
+#[test]
+fn main_screen_at_80x24() {
+    let lines = screen(&app(), 80, 24);
+    assert_main_screen(&lines);
+    assert_eq!(lines.len(), 24);
+    assert!(contains(&lines, "packing 0.5830  z 5.529"), "compact structure line");
+}
+
+#[test]
+fn main_screen_at_160x48() {
+    let lines = screen(&app(), 160, 48);
+    assert_main_screen(&lines);
+    // The wide screen has room for words and the chart's axis titles.
+    assert!(contains(&lines, "packing fraction 0.5830   coordination 5.529"));
+    assert!(contains(&lines, "resistivity [Ω cm]"));
+    assert!(contains(&lines, "E*/E"));
+    assert!(contains(&lines, "60 min"));
+}
+
+#[test]
+fn help_overlay_lists_the_keys() {
+    let mut app = app();
+    update(&mut app, Action::Char('?'));
+    let lines = screen(&app, 100, 30);
+    for needle in ["keys (Esc closes)", "switch circuit", "export the decay chart", "quit"] {
+        assert!(contains(&lines, needle), "missing '{needle}'");
+    }
+    update(&mut app, Action::Escape);
+    assert!(!contains(&screen(&app, 100, 30), "keys (Esc closes)"));
+}
+
+#[test]
+fn an_inline_error_is_shown_beside_its_field() {
+    let mut app = app();
+    update(&mut app, Action::Enter);
+    app.editing = Some(String::new());
+    for c in "20 furlongs".chars() {
+        update(&mut app, Action::Char(c));
+    }
+    update(&mut app, Action::Enter);
+    let lines = screen(&app, 100, 30);
+    let diameter_row = lines.iter().position(|l| l.contains("diameter")).unwrap();
+    assert!(
+        lines[diameter_row].contains("10 µm"),
+        "the old value stays: {}",
+        lines[diameter_row]
+    );
+    assert!(
+        lines[diameter_row + 1].contains("✗ unknown unit"),
+        "{}",
+        lines[diameter_row + 1]
+    );
+    assert!(contains(&lines, "diameter: unknown unit 'furlongs'"), "status line");
+}
+
+#[test]
+fn an_edit_in_progress_shows_the_typed_text() {
+    let mut app = app();
+    app.selected = Field::ALL.iter().position(|f| *f == Field::Gap).unwrap();
+    update(&mut app, Action::Enter);
+    update(&mut app, Action::Char('5'));
+    let lines = screen(&app, 80, 24);
+    assert!(contains(&lines, "10mm5█"), "{}", lines.join("\n"));
+}
+
+#[test]
+fn too_small_terminal_says_so() {
+    let lines = screen(&app(), 79, 24);
+    assert!(contains(&lines, "terminal too small: 79x24"), "{}", lines.join("\n"));
+    assert!(contains(&screen(&app(), 100, 20), "needs at least 80x24"));
+}
+
+#[test]
+fn extrapolated_predictions_say_so_in_words() {
+    let mut app = app();
+    app.scene.diameter_m = 5e-4;
+    app.recompute();
+    assert!(contains(&screen(&app, 160, 48), "EXTRAPOLATED"));
+}
+
+#[test]
+fn preset_picker_lists_built_in_presets() {
+    let mut app = app();
+    update(&mut app, Action::Char('p'));
+    let lines = screen(&app, 100, 30);
+    for name in ["table-6.3", "inlet-field", "outlet-field", "high-resistivity"] {
+        assert!(contains(&lines, name), "{name}");
+    }
+}
+
+#[test]
+fn key_events_map_to_actions() {
+    use ratatui::crossterm::event::{Event, KeyCode, KeyEvent, KeyModifiers};
+    let key = |code, modifiers| Event::Key(KeyEvent::new(code, modifiers));
+    assert_eq!(
+        super::action_for(key(KeyCode::Char('c'), KeyModifiers::CONTROL)),
+        Some(Action::Quit)
+    );
+    assert_eq!(
+        super::action_for(key(KeyCode::Char('c'), KeyModifiers::NONE)),
+        Some(Action::Char('c'))
+    );
+    assert_eq!(
+        super::action_for(key(KeyCode::Tab, KeyModifiers::NONE)),
+        Some(Action::Tab)
+    );
+    assert_eq!(super::action_for(Event::Resize(100, 40)), None);
+}
