@@ -1,0 +1,1110 @@
+//! Discrete element simulation of dust-cake formation (thesis Chapters 3-4,
+//! physics.md section 3). Pure: no I/O; progress goes to a callback and a
+//! flag cancels.
+//!
+//! - Soft spheres, Newton's laws for translation and rotation, velocity
+//!   Verlet (half kick, drift, forces, half kick).
+//! - Forces ([`forces`]): Hertz normal with Tsuji/LIGGGHTS damping solved
+//!   for the restitution, tangential 2.5/2.6 with history, rolling friction
+//!   2.23, van der Waals 2.7 with h_min and a cut-off, Coulomb plus image
+//!   force with the Pauthenier charge at the local field; the plate y = 0
+//!   is a sphere of infinite radius and mass of the same material.
+//! - Eq. 2.5 is elastic below the sliding limit; LIGGGHTS's tangential
+//!   dashpot is added so resting contacts do not ring (see `contact_law`).
+//! - Rolling friction acts as a bounded deceleration of the spin: each half
+//!   kick lowers |omega| by at most `dt/2 sum(mu_r R |F_n|) / I` and never
+//!   past zero, so the torque cannot flip sign step to step at rest.
+//! - Parallel forces with rayon over a fixed number of chunks (the thread
+//!   count at construction), each with its own force buffers, summed in chunk
+//!   order: the same scene, seed and thread count give bit-identical runs.
+
+pub mod forces;
+pub mod init;
+pub mod neighbours;
+pub mod scene;
+
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use rayon::prelude::*;
+
+use neighbours::{Geometry, NeighbourList, periodic};
+pub use scene::{DemScene, DemSceneError, FieldShape, FieldSpec, Material, RunControl, SizeDistribution};
+
+/// Why a run stopped with an error.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum DemError {
+    /// The scene is not usable.
+    #[error(transparent)]
+    Scene(#[from] DemSceneError),
+    /// The initial arrangement could not be placed.
+    #[error("cannot place {particles} particles without overlap at solid fraction {solid_fraction}: {reason}")]
+    Placement {
+        /// Particles asked for.
+        particles: usize,
+        /// Initial solid fraction.
+        solid_fraction: f64,
+        /// What went wrong.
+        reason: String,
+    },
+    /// The time step cannot resolve a collision.
+    #[error(
+        "the time step {dt_s:e} s resolves a collision in only {steps_per_collision:.1} steps (at least 10 are needed); lower run.time_step_fraction"
+    )]
+    TimeStepTooLarge {
+        /// The time step.
+        dt_s: f64,
+        /// Steps per Hertz contact at the fastest expected impact.
+        steps_per_collision: f64,
+    },
+    /// The run went unstable.
+    #[error("the run went unstable at step {step}, particle {particle}: {reason}")]
+    Unstable {
+        /// Step number.
+        step: u64,
+        /// Particle index.
+        particle: usize,
+        /// What was seen.
+        reason: String,
+    },
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RunStatus {
+    /// Every particle in contact and at rest.
+    Settled,
+    /// The simulated-time cap came first.
+    NotSettled,
+    /// Cancelled through the flag.
+    Cancelled,
+    /// A fixed number of steps was asked for and done.
+    StepsDone,
+}
+
+impl RunStatus {
+    /// Kebab-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            RunStatus::Settled => "settled",
+            RunStatus::NotSettled => "not-settled",
+            RunStatus::Cancelled => "cancelled",
+            RunStatus::StepsDone => "steps-done",
+        }
+    }
+}
+
+/// Progress of a run, for a callback.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Progress {
+    /// Steps done.
+    pub steps: u64,
+    /// Simulated time [s].
+    pub simulated_time_s: f64,
+    /// Particles in contact with the packing or the plate.
+    pub deposited: usize,
+    /// All particles.
+    pub particles: usize,
+    /// Kinetic energy (translation and rotation) [J].
+    pub kinetic_energy_j: f64,
+    /// Fastest particle [m/s].
+    pub max_speed_m_per_s: f64,
+    /// Fraction of the expected simulated time done (a rough ETA basis:
+    /// the expected time is the free-fall time of the top particle plus the
+    /// settling hold).
+    pub expected_fraction: f64,
+}
+
+/// One sample of the run's history.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct HistorySample {
+    /// Simulated time [s].
+    pub time_s: f64,
+    /// Kinetic energy [J].
+    pub kinetic_energy_j: f64,
+    /// Fastest particle [m/s].
+    pub max_speed_m_per_s: f64,
+    /// Particles in contact.
+    pub deposited: usize,
+}
+
+/// A contact of the final packing.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Contact {
+    /// Smaller particle index.
+    pub i: usize,
+    /// Larger particle index.
+    pub j: usize,
+    /// Overlap [m].
+    pub overlap_m: f64,
+    /// Normal contact force magnitude [N].
+    pub normal_force_n: f64,
+    /// Tangential force magnitude [N].
+    pub tangential_force_n: f64,
+}
+
+/// The particle store: one vector per quantity.
+#[derive(Debug, Clone, Default)]
+pub struct Particles {
+    /// Centre positions [m]; x and z wrapped into the box.
+    pub position: Vec<[f64; 3]>,
+    /// Velocities [m/s].
+    pub velocity: Vec<[f64; 3]>,
+    /// Angular velocities [rad/s].
+    pub omega: Vec<[f64; 3]>,
+    /// Radii [m].
+    pub radius: Vec<f64>,
+    /// Masses [kg].
+    pub mass: Vec<f64>,
+    /// 1 / mass.
+    pub inverse_mass: Vec<f64>,
+    /// 1 / moment of inertia (solid sphere, 2/5 m R^2).
+    pub inverse_inertia: Vec<f64>,
+    /// Saturation charge per unit field q/E [C m/V].
+    pub charge_per_field: Vec<f64>,
+    /// Force of the last evaluation [N].
+    pub force: Vec<[f64; 3]>,
+    /// Torque of the last evaluation [N m].
+    pub torque: Vec<[f64; 3]>,
+    /// Sum of `mu_r R |F_n|` over contacts [N m].
+    pub rolling: Vec<f64>,
+    /// Contacts of the last evaluation (with the plate counting one).
+    pub contacts: Vec<u32>,
+    /// Tangential history of each particle's contact with the plate.
+    pub wall_history: Vec<[f64; 3]>,
+}
+
+impl Particles {
+    /// Number of particles.
+    pub fn len(&self) -> usize {
+        self.position.len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.position.is_empty()
+    }
+}
+
+/// Derived constants of a scene.
+#[derive(Debug, Clone, Copy)]
+pub struct Constants {
+    /// Time step [s].
+    pub dt_s: f64,
+    /// Effective modulus Y* [Pa].
+    pub effective_modulus_pa: f64,
+    /// Damping constant alpha of the Tsuji form.
+    pub damping_alpha: f64,
+    /// Effective shear modulus G* = G / (2 (2 - nu)) of two like bodies [Pa].
+    pub effective_shear_modulus_pa: f64,
+    /// Van der Waals cut-off separation [m].
+    pub vdw_cutoff_m: f64,
+    /// Verlet skin [m].
+    pub skin_m: f64,
+    /// Characteristic impact speed `sqrt(2 a_E 10 d)` [m/s].
+    pub characteristic_speed: f64,
+    /// Settling speed [m/s].
+    pub settle_speed: f64,
+    /// Simulated-time cap [s].
+    pub max_time_s: f64,
+    /// Expected simulated time (free fall of the top particle) [s].
+    pub expected_time_s: f64,
+    /// Box sides [m].
+    pub side_x_m: f64,
+    /// Box side along z [m].
+    pub side_z_m: f64,
+    /// Energy the field can release, an upper bound on kinetic energy [J].
+    pub energy_budget_j: f64,
+}
+
+struct Buffers {
+    force: Vec<[f64; 3]>,
+    torque: Vec<[f64; 3]>,
+    rolling: Vec<f64>,
+    contacts: Vec<u32>,
+    max_overlap: (f64, usize),
+}
+
+impl Buffers {
+    fn new(n: usize) -> Buffers {
+        Buffers {
+            force: vec![[0.0; 3]; n],
+            torque: vec![[0.0; 3]; n],
+            rolling: vec![0.0; n],
+            contacts: vec![0; n],
+            max_overlap: (0.0, 0),
+        }
+    }
+}
+
+#[inline]
+fn add(a: &mut [f64; 3], b: [f64; 3]) {
+    a[0] += b[0];
+    a[1] += b[1];
+    a[2] += b[2];
+}
+#[inline]
+fn sub(a: &mut [f64; 3], b: [f64; 3]) {
+    a[0] -= b[0];
+    a[1] -= b[1];
+    a[2] -= b[2];
+}
+#[inline]
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+#[inline]
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+#[inline]
+fn scale(a: [f64; 3], s: f64) -> [f64; 3] {
+    [a[0] * s, a[1] * s, a[2] * s]
+}
+
+/// The local imposed field at (x, z) [V/m] (Table 4.2, Eq. 4.4).
+pub fn local_field(spec: &FieldSpec, side_x: f64, side_z: f64, x: f64, z: f64) -> f64 {
+    let e_max = spec.field_v_per_m;
+    if spec.shape == FieldShape::Uniform {
+        return e_max;
+    }
+    let a = spec.arrangement_k * side_x;
+    let b = match spec.shape {
+        FieldShape::Circular => a,
+        _ => spec.arrangement_k * side_z / spec.aspect_ratio,
+    };
+    let shape = |dx: f64, dz: f64| -> f64 {
+        let fraction = match spec.shape {
+            FieldShape::Circular => 1.0 - (dx * dx + dz * dz) / (a * a),
+            FieldShape::Rectangular => 1.0 - (dx.abs() / a).max(dz.abs() / b),
+            FieldShape::Elliptical => 1.0 - dx * dx / (a * a) - dz * dz / (b * b),
+            FieldShape::Uniform => 1.0,
+        };
+        fraction.max(0.0)
+    };
+    let centre = shape(x - 0.5 * side_x, z - 0.5 * side_z);
+    let corners = if spec.corner_quarters {
+        // The nearest corner's field: a quarter of it lies in the box.
+        let dx = if x < 0.5 * side_x { x } else { x - side_x };
+        let dz = if z < 0.5 * side_z { z } else { z - side_z };
+        shape(dx, dz)
+    } else {
+        0.0
+    };
+    e_max * centre.max(corners).max(spec.floor_fraction)
+}
+
+/// A DEM simulation in progress.
+pub struct Simulation {
+    /// The scene.
+    pub scene: DemScene,
+    /// Derived constants.
+    pub constants: Constants,
+    /// The particles.
+    pub particles: Particles,
+    /// The neighbour list.
+    pub neighbours: NeighbourList,
+    buffers: Vec<Buffers>,
+    geometry: Geometry,
+    /// Steps taken.
+    pub steps: u64,
+    /// Simulated time [s].
+    pub time_s: f64,
+    /// Kinetic energy after the last step [J].
+    pub kinetic_energy_j: f64,
+    /// Fastest particle after the last step [m/s].
+    pub max_speed_m_per_s: f64,
+    /// Particles in contact after the last step.
+    pub deposited: usize,
+    /// Kinetic energy when the run started (given velocities count as a source).
+    initial_kinetic_j: f64,
+    chunks: usize,
+}
+
+impl Simulation {
+    /// Places the particles and prepares the run. Forces are evaluated
+    /// once so the first half kick has them.
+    pub fn new(scene: DemScene) -> Result<Simulation, DemError> {
+        scene.validate()?;
+        let (positions, radii) = init::arrange(&scene)?;
+        Simulation::from_arrangement(scene, positions, radii)
+    }
+
+    /// A simulation of particles at given positions (at rest), for tests
+    /// and imported arrangements.
+    pub fn from_arrangement(
+        scene: DemScene,
+        positions: Vec<[f64; 3]>,
+        radii: Vec<f64>,
+    ) -> Result<Simulation, DemError> {
+        scene.validate()?;
+        let material = scene.material;
+        let n = positions.len();
+        let side = scene.box_side_m();
+        let min_radius = radii.iter().copied().fold(f64::INFINITY, f64::min);
+        let max_radius = radii.iter().copied().fold(0.0, f64::max);
+        let dt_s = scene.run.time_step_fraction
+            * forces::rayleigh_time(
+                min_radius,
+                material.density_kg_per_m3,
+                material.youngs_modulus_pa,
+                material.poisson_ratio,
+            );
+        let effective_modulus_pa = forces::effective_modulus(material.youngs_modulus_pa, material.poisson_ratio);
+        let vdw_cutoff_m = if material.hamaker_j > 0.0 {
+            forces::vdw_cutoff(material.minimum_separation_m, material.vdw_cutoff_fraction)
+        } else {
+            0.0
+        };
+        let median = scene.sizes.median_m();
+        let skin_m = scene.run.skin_fraction * median;
+        let mut particles = Particles::default();
+        for (&p, &r) in positions.iter().zip(&radii) {
+            let mass = material.density_kg_per_m3 * 4.0 / 3.0 * std::f64::consts::PI * r.powi(3);
+            particles
+                .position
+                .push([p[0].rem_euclid(side), p[1], p[2].rem_euclid(side)]);
+            particles.velocity.push([0.0; 3]);
+            particles.omega.push([0.0; 3]);
+            particles.radius.push(r);
+            particles.mass.push(mass);
+            particles.inverse_mass.push(1.0 / mass);
+            particles.inverse_inertia.push(1.0 / (0.4 * mass * r * r));
+            particles
+                .charge_per_field
+                .push(forces::charge_per_field(r, material.dielectric_constant));
+        }
+        particles.force = vec![[0.0; 3]; n];
+        particles.torque = vec![[0.0; 3]; n];
+        particles.rolling = vec![0.0; n];
+        particles.contacts = vec![0; n];
+        particles.wall_history = vec![[0.0; 3]; n];
+
+        // Characteristic speeds and times from the clean field on the median particle.
+        let r_med = 0.5 * median;
+        let mass_med = material.density_kg_per_m3 * 4.0 / 3.0 * std::f64::consts::PI * r_med.powi(3);
+        let e = scene.field.field_v_per_m;
+        let acceleration = forces::charge_per_field(r_med, material.dielectric_constant) * e * e / mass_med;
+        let characteristic_speed = (2.0 * acceleration * 10.0 * median).sqrt();
+        let top = positions.iter().map(|p| p[1]).fold(0.0, f64::max);
+        let fall_time = (2.0 * top.max(median) / acceleration).sqrt();
+        let expected_time_s = fall_time + scene.run.settle_steps as f64 * dt_s;
+        // The fastest impact: free fall from the top, plus the image force's pull.
+        let impact_speed = (2.0 * acceleration * top.max(median)).sqrt() * 1.5;
+        let collision = forces::hertz_duration(
+            0.5 * mass_med,
+            0.5 * r_med,
+            effective_modulus_pa,
+            impact_speed.max(1e-12),
+        );
+        if collision / dt_s < 10.0 {
+            return Err(DemError::TimeStepTooLarge {
+                dt_s,
+                steps_per_collision: collision / dt_s,
+            });
+        }
+        // Energy budget: the field's work from each particle's height, the
+        // image force's well, and every possible van der Waals bond.
+        let mut energy_budget_j = 0.0;
+        for i in 0..n {
+            let q = particles.charge_per_field[i] * e;
+            energy_budget_j +=
+                q * e * positions[i][1] + q * q / (16.0 * std::f64::consts::PI * forces::EPSILON_0 * radii[i]);
+            if material.hamaker_j > 0.0 {
+                energy_budget_j += 12.0 * material.hamaker_j * radii[i] / (6.0 * material.minimum_separation_m);
+            }
+        }
+        let constants = Constants {
+            dt_s,
+            effective_modulus_pa,
+            damping_alpha: forces::damping_for_restitution(material.restitution),
+            effective_shear_modulus_pa: material.youngs_modulus_pa
+                / (2.0 * (1.0 + material.poisson_ratio))
+                / (2.0 * (2.0 - material.poisson_ratio)),
+            vdw_cutoff_m,
+            skin_m,
+            characteristic_speed,
+            settle_speed: scene.run.settle_speed_fraction * characteristic_speed,
+            max_time_s: scene.run.max_time_factor * fall_time,
+            expected_time_s,
+            side_x_m: side,
+            side_z_m: side,
+            energy_budget_j: energy_budget_j.max(f64::MIN_POSITIVE),
+        };
+        let geometry = Geometry {
+            side_x: side,
+            side_z: side,
+            reach: vdw_cutoff_m + skin_m,
+            max_radius,
+        };
+        let chunks = rayon::current_num_threads().max(1);
+        let mut simulation = Simulation {
+            scene,
+            constants,
+            particles,
+            neighbours: NeighbourList::default(),
+            buffers: (0..chunks).map(|_| Buffers::new(n)).collect(),
+            geometry,
+            steps: 0,
+            time_s: 0.0,
+            kinetic_energy_j: 0.0,
+            max_speed_m_per_s: 0.0,
+            deposited: 0,
+            initial_kinetic_j: 0.0,
+            chunks,
+        };
+        simulation.neighbours.rebuild(
+            &simulation.particles.position,
+            &simulation.particles.radius,
+            &geometry,
+            chunks,
+        );
+        simulation.compute_forces()?;
+        Ok(simulation)
+    }
+
+    /// The time step [s].
+    pub fn dt(&self) -> f64 {
+        self.constants.dt_s
+    }
+
+    fn half_kick(&mut self) {
+        let half = 0.5 * self.constants.dt_s;
+        let p = &mut self.particles;
+        p.velocity
+            .par_iter_mut()
+            .zip(p.omega.par_iter_mut())
+            .zip(p.force.par_iter().zip(p.torque.par_iter()))
+            .zip(
+                p.inverse_mass
+                    .par_iter()
+                    .zip(p.inverse_inertia.par_iter())
+                    .zip(p.rolling.par_iter()),
+            )
+            .for_each(|(((v, w), (f, t)), ((&im, &ii), &rolling))| {
+                for k in 0..3 {
+                    v[k] += half * f[k] * im;
+                    w[k] += half * t[k] * ii;
+                }
+                if rolling > 0.0 {
+                    // Rolling friction (2.23) as a bounded deceleration of the spin.
+                    let spin = dot(*w, *w).sqrt();
+                    let slow = half * rolling * ii;
+                    *w = if spin <= slow {
+                        [0.0; 3]
+                    } else {
+                        scale(*w, (spin - slow) / spin)
+                    };
+                }
+            });
+    }
+
+    fn drift(&mut self) {
+        let dt = self.constants.dt_s;
+        let (sx, sz) = (self.constants.side_x_m, self.constants.side_z_m);
+        let p = &mut self.particles;
+        p.position.par_iter_mut().zip(p.velocity.par_iter()).for_each(|(x, v)| {
+            x[0] = (x[0] + dt * v[0]).rem_euclid(sx);
+            x[1] += dt * v[1];
+            x[2] = (x[2] + dt * v[2]).rem_euclid(sz);
+        });
+    }
+
+    /// One velocity-Verlet step.
+    pub fn step(&mut self) -> Result<(), DemError> {
+        if self.steps == 0 {
+            self.initial_kinetic_j = self.kinetic_energy_j_now();
+        }
+        self.half_kick();
+        self.drift();
+        if self
+            .neighbours
+            .needs_rebuild(&self.particles.position, &self.geometry, self.constants.skin_m)
+        {
+            self.neighbours.rebuild(
+                &self.particles.position,
+                &self.particles.radius,
+                &self.geometry,
+                self.chunks,
+            );
+        }
+        self.compute_forces()?;
+        self.half_kick();
+        self.steps += 1;
+        self.time_s += self.constants.dt_s;
+        self.measure()
+    }
+
+    fn measure(&mut self) -> Result<(), DemError> {
+        let p = &self.particles;
+        let (kinetic, max_speed_sq, worst) = (0..p.len())
+            .into_par_iter()
+            .map(|i| {
+                let v = p.velocity[i];
+                let w = p.omega[i];
+                let speed_sq = dot(v, v);
+                let ke = 0.5 * p.mass[i] * speed_sq + 0.5 * dot(w, w) / p.inverse_inertia[i];
+                let bad = !(ke.is_finite() && p.position[i][1].is_finite());
+                (ke, speed_sq, if bad { Some(i) } else { None })
+            })
+            .reduce(|| (0.0, 0.0, None), |a, b| (a.0 + b.0, a.1.max(b.1), a.2.or(b.2)));
+        if let Some(particle) = worst {
+            return Err(DemError::Unstable {
+                step: self.steps,
+                particle,
+                reason: "its position or velocity is not a number".to_string(),
+            });
+        }
+        let budget = 2.0 * (self.constants.energy_budget_j + self.initial_kinetic_j);
+        if kinetic > budget {
+            let particle = (0..p.len())
+                .max_by(|&a, &b| dot(p.velocity[a], p.velocity[a]).total_cmp(&dot(p.velocity[b], p.velocity[b])))
+                .unwrap_or(0);
+            return Err(DemError::Unstable {
+                step: self.steps,
+                particle,
+                reason: format!(
+                    "kinetic energy {kinetic:e} J exceeds twice all the energy the field, cohesion and the initial motion can supply ({budget:e} J); the fastest particle is named"
+                ),
+            });
+        }
+        self.kinetic_energy_j = kinetic;
+        self.max_speed_m_per_s = max_speed_sq.sqrt();
+        self.deposited = p.contacts.par_iter().filter(|&&c| c > 0).count();
+        Ok(())
+    }
+
+    /// Evaluates every force and torque at the current positions (with the
+    /// half-step velocities), updating the contact histories.
+    fn compute_forces(&mut self) -> Result<(), DemError> {
+        let n = self.particles.len();
+        let dt = self.constants.dt_s;
+        let material = self.scene.material;
+        let constants = self.constants;
+        let particles = &self.particles;
+        let list = &mut self.neighbours;
+        let chunk = n.div_ceil(self.chunks).max(1);
+        // Split the pair records at row boundaries so each chunk owns its rows.
+        let mut histories: Vec<&mut [[f64; 3]]> = Vec::with_capacity(self.chunks);
+        let mut rest: &mut [[f64; 3]] = &mut list.history;
+        let mut consumed = 0;
+        for k in 0..self.chunks {
+            let end_row = ((k + 1) * chunk).min(n);
+            let end = list.offsets[end_row];
+            let (head, tail) = rest.split_at_mut(end - consumed);
+            histories.push(head);
+            rest = tail;
+            consumed = end;
+        }
+        let offsets = &list.offsets;
+        let partners = &list.partners;
+        let tangent_ratio = (2.0 - material.poisson_ratio) / (2.0 * (1.0 - material.poisson_ratio));
+        self.buffers
+            .par_iter_mut()
+            .zip(histories.into_par_iter())
+            .enumerate()
+            .for_each(|(k, (buffer, history))| {
+                buffer.force.iter_mut().for_each(|f| *f = [0.0; 3]);
+                buffer.torque.iter_mut().for_each(|t| *t = [0.0; 3]);
+                buffer.rolling.iter_mut().for_each(|r| *r = 0.0);
+                buffer.contacts.iter_mut().for_each(|c| *c = 0);
+                buffer.max_overlap = (0.0, 0);
+                let first_row = (k * chunk).min(n);
+                let last_row = ((k + 1) * chunk).min(n);
+                let base = offsets[first_row];
+                for i in first_row..last_row {
+                    let xi = particles.position[i];
+                    let ri = particles.radius[i];
+                    for pair in offsets[i]..offsets[i + 1] {
+                        let j = partners[pair] as usize;
+                        let xj = particles.position[j];
+                        let rj = particles.radius[j];
+                        let d = [
+                            periodic(xj[0] - xi[0], constants.side_x_m),
+                            xj[1] - xi[1],
+                            periodic(xj[2] - xi[2], constants.side_z_m),
+                        ];
+                        let distance_sq = dot(d, d);
+                        let reach = ri + rj + constants.vdw_cutoff_m;
+                        let record = &mut history[pair - base];
+                        if distance_sq >= reach * reach {
+                            *record = [0.0; 3];
+                            continue;
+                        }
+                        let distance = distance_sq.sqrt();
+                        let normal = scale(d, 1.0 / distance);
+                        let gap = distance - ri - rj;
+                        let mut force_on_i = [0.0; 3];
+                        if material.hamaker_j > 0.0 && gap < constants.vdw_cutoff_m {
+                            let attraction =
+                                forces::vdw_spheres(material.hamaker_j, ri, rj, gap.max(material.minimum_separation_m));
+                            force_on_i = scale(normal, attraction);
+                        }
+                        if gap < 0.0 {
+                            let overlap = -gap;
+                            let ratio = overlap / ri.min(rj);
+                            if ratio > buffer.max_overlap.0 {
+                                buffer.max_overlap = (ratio, i);
+                            }
+                            let contact = pair_contact(
+                                particles,
+                                i,
+                                j,
+                                normal,
+                                overlap,
+                                record,
+                                dt,
+                                &material,
+                                &constants,
+                                tangent_ratio,
+                            );
+                            sub(&mut force_on_i, scale(normal, contact.normal));
+                            add(&mut force_on_i, contact.tangential);
+                            add(&mut buffer.torque[i], scale(cross(normal, contact.tangential), ri));
+                            add(&mut buffer.torque[j], scale(cross(normal, contact.tangential), rj));
+                            buffer.rolling[i] += material.rolling_friction * ri * contact.normal.abs();
+                            buffer.rolling[j] += material.rolling_friction * rj * contact.normal.abs();
+                            buffer.contacts[i] += 1;
+                            buffer.contacts[j] += 1;
+                        } else {
+                            *record = [0.0; 3];
+                        }
+                        add(&mut buffer.force[i], force_on_i);
+                        sub(&mut buffer.force[j], force_on_i);
+                    }
+                }
+            });
+        // Sum the chunks in order, then add the plate and the field.
+        let buffers = &self.buffers;
+        let field = self.scene.field;
+        let particles = &mut self.particles;
+        let Particles {
+            position,
+            velocity,
+            omega,
+            radius,
+            mass,
+            charge_per_field,
+            force,
+            torque,
+            rolling,
+            contacts,
+            wall_history,
+            ..
+        } = particles;
+        let worst_wall = force
+            .par_iter_mut()
+            .zip(torque.par_iter_mut())
+            .zip(rolling.par_iter_mut().zip(contacts.par_iter_mut()))
+            .zip(wall_history.par_iter_mut())
+            .enumerate()
+            .map(|(i, (((f, t), (roll, count)), wall))| {
+                let mut total_f = [0.0; 3];
+                let mut total_t = [0.0; 3];
+                let mut total_roll = 0.0;
+                let mut total_count = 0;
+                for buffer in buffers {
+                    add(&mut total_f, buffer.force[i]);
+                    add(&mut total_t, buffer.torque[i]);
+                    total_roll += buffer.rolling[i];
+                    total_count += buffer.contacts[i];
+                }
+                let r = radius[i];
+                let x = position[i];
+                let height = x[1];
+                let gap = height - r;
+                // Van der Waals with the plate (sphere-plane limit of 2.7).
+                if material.hamaker_j > 0.0 && gap < constants.vdw_cutoff_m {
+                    total_f[1] -=
+                        forces::vdw_sphere_plate(material.hamaker_j, r, gap.max(material.minimum_separation_m));
+                }
+                let mut overlap_ratio = 0.0;
+                if gap < 0.0 {
+                    let overlap = -gap;
+                    overlap_ratio = overlap / r;
+                    let normal = [0.0, -1.0, 0.0];
+                    let contact = wall_contact(
+                        velocity[i],
+                        omega[i],
+                        r,
+                        mass[i],
+                        normal,
+                        overlap,
+                        wall,
+                        dt,
+                        &material,
+                        &constants,
+                        tangent_ratio,
+                    );
+                    total_f[1] += contact.normal;
+                    add(&mut total_f, contact.tangential);
+                    add(&mut total_t, scale(cross(normal, contact.tangential), r));
+                    total_roll += material.rolling_friction * r * contact.normal.abs();
+                    total_count += 1;
+                } else {
+                    *wall = [0.0; 3];
+                }
+                // Coulomb force and image force towards the plate (3.5), local field.
+                let e_local = local_field(&field, constants.side_x_m, constants.side_z_m, x[0], x[2]);
+                let charge = charge_per_field[i] * e_local;
+                total_f[1] -= charge * e_local;
+                if field.image_force {
+                    total_f[1] -= forces::image_force(charge, height.max(0.5 * r));
+                }
+                *f = total_f;
+                *t = total_t;
+                *roll = total_roll;
+                *count = total_count;
+                (overlap_ratio, i)
+            })
+            .reduce(|| (0.0, 0), |a, b| if b.0 > a.0 { b } else { a });
+        let worst_pair = self
+            .buffers
+            .iter()
+            .map(|b| b.max_overlap)
+            .fold((0.0, 0), |a, b| if b.0 > a.0 { b } else { a });
+        let (ratio, particle) = if worst_wall.0 > worst_pair.0 {
+            worst_wall
+        } else {
+            worst_pair
+        };
+        if ratio > self.scene.run.max_overlap_fraction {
+            return Err(DemError::Unstable {
+                step: self.steps,
+                particle,
+                reason: format!(
+                    "an overlap of {:.1} % of its radius exceeds the limit of {:.1} % (run.max_overlap_fraction)",
+                    100.0 * ratio,
+                    100.0 * self.scene.run.max_overlap_fraction
+                ),
+            });
+        }
+        Ok(())
+    }
+
+    /// Runs until settled, the time cap, the step count, or cancellation.
+    /// `progress` is called every `report_every` steps.
+    pub fn run(
+        &mut self,
+        fixed_steps: Option<u64>,
+        report_every: u64,
+        cancel: &AtomicBool,
+        progress: &mut dyn FnMut(&Progress),
+        history: &mut Vec<HistorySample>,
+    ) -> Result<RunStatus, DemError> {
+        let mut calm_steps = 0u64;
+        let report_every = report_every.max(1);
+        loop {
+            self.step()?;
+            let everyone_down = self.deposited == self.particles.len();
+            if everyone_down && self.max_speed_m_per_s < self.constants.settle_speed {
+                calm_steps += 1;
+            } else {
+                calm_steps = 0;
+            }
+            if self.steps.is_multiple_of(report_every) {
+                let report = self.progress();
+                history.push(HistorySample {
+                    time_s: self.time_s,
+                    kinetic_energy_j: self.kinetic_energy_j,
+                    max_speed_m_per_s: self.max_speed_m_per_s,
+                    deposited: self.deposited,
+                });
+                progress(&report);
+                if cancel.load(Ordering::Relaxed) {
+                    return Ok(RunStatus::Cancelled);
+                }
+            }
+            match fixed_steps {
+                Some(limit) if self.steps >= limit => return Ok(RunStatus::StepsDone),
+                Some(_) => continue,
+                None => {}
+            }
+            if calm_steps >= self.scene.run.settle_steps {
+                return Ok(RunStatus::Settled);
+            }
+            if self.time_s >= self.constants.max_time_s {
+                return Ok(RunStatus::NotSettled);
+            }
+        }
+    }
+
+    /// The current progress.
+    pub fn progress(&self) -> Progress {
+        Progress {
+            steps: self.steps,
+            simulated_time_s: self.time_s,
+            deposited: self.deposited,
+            particles: self.particles.len(),
+            kinetic_energy_j: self.kinetic_energy_j,
+            max_speed_m_per_s: self.max_speed_m_per_s,
+            expected_fraction: (self.time_s / self.constants.expected_time_s).min(1.0),
+        }
+    }
+
+    /// The contacts of the current state (pairs only; plate contacts are
+    /// counted in `particles.contacts`).
+    pub fn contacts(&self) -> Vec<Contact> {
+        let p = &self.particles;
+        let list = &self.neighbours;
+        let k = self.constants;
+        let material = self.scene.material;
+        let mut out = Vec::new();
+        for i in 0..p.len() {
+            for pair in list.offsets[i]..list.offsets[i + 1] {
+                let j = list.partners[pair] as usize;
+                let d = [
+                    periodic(p.position[j][0] - p.position[i][0], k.side_x_m),
+                    p.position[j][1] - p.position[i][1],
+                    periodic(p.position[j][2] - p.position[i][2], k.side_z_m),
+                ];
+                let distance = dot(d, d).sqrt();
+                let overlap = p.radius[i] + p.radius[j] - distance;
+                if overlap <= 0.0 {
+                    continue;
+                }
+                let reduced_radius = p.radius[i] * p.radius[j] / (p.radius[i] + p.radius[j]);
+                let elastic =
+                    forces::hertz_stiffness(k.effective_modulus_pa, reduced_radius) * overlap * overlap.sqrt();
+                let h = list.history[pair];
+                let xi_max = material.sliding_friction * (2.0 - material.poisson_ratio)
+                    / (2.0 * (1.0 - material.poisson_ratio))
+                    * overlap;
+                let tangential = if xi_max > 0.0 {
+                    let x = (dot(h, h).sqrt() / xi_max).min(1.0);
+                    material.sliding_friction * elastic * (1.0 - (1.0 - x).powf(1.5))
+                } else {
+                    0.0
+                };
+                out.push(Contact {
+                    i,
+                    j,
+                    overlap_m: overlap,
+                    normal_force_n: elastic,
+                    tangential_force_n: tangential,
+                });
+            }
+        }
+        out
+    }
+
+    /// Total mechanical energy of a conservative run (no damping, no
+    /// friction, no cohesion): kinetic, Hertz elastic, and the field's
+    /// potential `q E y - q^2 / (16 pi eps0 y)` (uniform field) [J].
+    pub fn conservative_energy(&self) -> f64 {
+        let p = &self.particles;
+        let k = self.constants;
+        let e = self.scene.field.field_v_per_m;
+        let mut energy = self.kinetic_energy_j_now();
+        for i in 0..p.len() {
+            let q = p.charge_per_field[i] * e;
+            let y = p.position[i][1];
+            energy += q * e * y;
+            if self.scene.field.image_force {
+                energy -= q * q / (16.0 * std::f64::consts::PI * forces::EPSILON_0 * y.max(0.5 * p.radius[i]));
+            }
+            let wall_overlap = p.radius[i] - y;
+            if wall_overlap > 0.0 {
+                energy += 0.4 * forces::hertz_stiffness(k.effective_modulus_pa, p.radius[i]) * wall_overlap.powf(2.5);
+            }
+        }
+        for c in self.contacts() {
+            let reduced = p.radius[c.i] * p.radius[c.j] / (p.radius[c.i] + p.radius[c.j]);
+            energy += 0.4 * forces::hertz_stiffness(k.effective_modulus_pa, reduced) * c.overlap_m.powf(2.5);
+        }
+        energy
+    }
+
+    fn kinetic_energy_j_now(&self) -> f64 {
+        let p = &self.particles;
+        (0..p.len())
+            .map(|i| {
+                0.5 * p.mass[i] * dot(p.velocity[i], p.velocity[i])
+                    + 0.5 * dot(p.omega[i], p.omega[i]) / p.inverse_inertia[i]
+            })
+            .sum()
+    }
+}
+
+/// The normal force (repulsive positive) and the tangential force on i.
+struct ContactForce {
+    normal: f64,
+    tangential: [f64; 3],
+}
+
+#[allow(clippy::too_many_arguments)]
+fn contact_law(
+    relative_velocity: [f64; 3],
+    normal: [f64; 3],
+    overlap: f64,
+    reduced_radius: f64,
+    reduced_mass: f64,
+    history: &mut [f64; 3],
+    dt: f64,
+    material: &Material,
+    constants: &Constants,
+    tangent_ratio: f64,
+) -> ContactForce {
+    // relative_velocity: i's contact point relative to the other body's.
+    let stiffness = forces::hertz_stiffness(constants.effective_modulus_pa, reduced_radius);
+    let root = overlap.sqrt();
+    // Approach speed along the normal (from i towards the other): positive when closing.
+    let closing = dot(relative_velocity, normal);
+    let damping = constants.damping_alpha * (reduced_mass * stiffness).sqrt() * root.sqrt();
+    // Not clamped at zero, as in LIGGGHTS (see forces): magnitudes use |F_n|.
+    let normal_force = stiffness * overlap * root + damping * closing;
+    // Tangential (2.5, 2.6): the history is kept in the current tangent plane
+    // with its length, then advanced by the tangential slip of this step.
+    let slip = {
+        let along = dot(relative_velocity, normal);
+        [
+            relative_velocity[0] - along * normal[0],
+            relative_velocity[1] - along * normal[1],
+            relative_velocity[2] - along * normal[2],
+        ]
+    };
+    if material.sliding_friction <= 0.0 {
+        *history = [0.0; 3];
+        return ContactForce {
+            normal: normal_force,
+            tangential: [0.0; 3],
+        };
+    }
+    let old_length = dot(*history, *history).sqrt();
+    let along = dot(*history, normal);
+    let mut projected = [
+        history[0] - along * normal[0],
+        history[1] - along * normal[1],
+        history[2] - along * normal[2],
+    ];
+    let projected_length = dot(projected, projected).sqrt();
+    if projected_length > 0.0 {
+        projected = scale(projected, old_length / projected_length);
+    }
+    let mut xi = [
+        projected[0] + slip[0] * dt,
+        projected[1] + slip[1] * dt,
+        projected[2] + slip[2] * dt,
+    ];
+    let xi_max = material.sliding_friction * tangent_ratio * overlap;
+    let length = dot(xi, xi).sqrt();
+    if length > xi_max {
+        // Gross sliding: the spring stays at its limit.
+        xi = scale(xi, xi_max / length);
+    }
+    *history = xi;
+    let length = length.min(xi_max);
+    if xi_max <= 0.0 {
+        return ContactForce {
+            normal: normal_force,
+            tangential: [0.0; 3],
+        };
+    }
+    let length = length.max(f64::MIN_POSITIVE);
+    let limit = material.sliding_friction * normal_force.abs();
+    let magnitude = limit * (1.0 - (1.0 - length / xi_max).powf(1.5));
+    let mut tangential = scale(xi, -magnitude / length);
+    // Eq. 2.5 dissipates nothing below the sliding limit, so a resting
+    // contact would ring forever; as LIGGGHTS's `tangential history` does,
+    // add a dashpot -gamma_t v_t with gamma_t = 2 sqrt(5/6) |beta| sqrt(S_t m*),
+    // S_t = 8 G* sqrt(R* xi_n), i.e. alpha sqrt(2/3 S_t m*), and keep the total
+    // within the Coulomb limit.
+    let shear_stiffness = 8.0 * constants.effective_shear_modulus_pa * (reduced_radius * overlap).sqrt();
+    let dashpot = constants.damping_alpha * (2.0 / 3.0 * shear_stiffness * reduced_mass).sqrt();
+    tangential = [
+        tangential[0] - dashpot * slip[0],
+        tangential[1] - dashpot * slip[1],
+        tangential[2] - dashpot * slip[2],
+    ];
+    let total = dot(tangential, tangential).sqrt();
+    if total > limit && total > 0.0 {
+        tangential = scale(tangential, limit / total);
+    }
+    ContactForce {
+        normal: normal_force,
+        tangential,
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn pair_contact(
+    particles: &Particles,
+    i: usize,
+    j: usize,
+    normal: [f64; 3],
+    overlap: f64,
+    history: &mut [f64; 3],
+    dt: f64,
+    material: &Material,
+    constants: &Constants,
+    tangent_ratio: f64,
+) -> ContactForce {
+    let (ri, rj) = (particles.radius[i], particles.radius[j]);
+    let (vi, vj) = (particles.velocity[i], particles.velocity[j]);
+    let (wi, wj) = (particles.omega[i], particles.omega[j]);
+    // i's contact point (x_i + R_i n) relative to j's (x_j - R_j n):
+    // v_i - v_j + (R_i w_i + R_j w_j) x n.
+    let spin = [
+        ri * wi[0] + rj * wj[0],
+        ri * wi[1] + rj * wj[1],
+        ri * wi[2] + rj * wj[2],
+    ];
+    let turn = cross(spin, normal);
+    let relative = [
+        vi[0] - vj[0] + turn[0],
+        vi[1] - vj[1] + turn[1],
+        vi[2] - vj[2] + turn[2],
+    ];
+    let reduced_radius = ri * rj / (ri + rj);
+    let (mi, mj) = (particles.mass[i], particles.mass[j]);
+    contact_law(
+        relative,
+        normal,
+        overlap,
+        reduced_radius,
+        mi * mj / (mi + mj),
+        history,
+        dt,
+        material,
+        constants,
+        tangent_ratio,
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+fn wall_contact(
+    velocity: [f64; 3],
+    omega: [f64; 3],
+    radius: f64,
+    mass: f64,
+    normal: [f64; 3],
+    overlap: f64,
+    history: &mut [f64; 3],
+    dt: f64,
+    material: &Material,
+    constants: &Constants,
+    tangent_ratio: f64,
+) -> ContactForce {
+    let turn = cross(scale(omega, radius), normal);
+    let relative = [velocity[0] + turn[0], velocity[1] + turn[1], velocity[2] + turn[2]];
+    contact_law(
+        relative,
+        normal,
+        overlap,
+        radius,
+        mass,
+        history,
+        dt,
+        material,
+        constants,
+        tangent_ratio,
+    )
+}
+
+#[cfg(test)]
+mod tests;

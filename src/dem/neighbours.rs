@@ -1,0 +1,238 @@
+//! The neighbour list: a cell grid builds a half list (j > i) of every pair
+//! within the interaction range plus a Verlet skin, periodic in x and z.
+//! Each pair record carries its contact's tangential history; a rebuild
+//! copies the history of every pair that survives (matched by (i, j),
+//! i < j), so a contact keeps its spring across rebuilds. The list is rebuilt
+//! when any particle has moved more than half the skin.
+
+use rayon::prelude::*;
+
+/// Minimum-image difference along a periodic side of length `side`.
+#[inline]
+pub fn periodic(delta: f64, side: f64) -> f64 {
+    delta - side * (delta / side).round()
+}
+
+/// The half neighbour list in compressed rows.
+#[derive(Debug, Clone, Default)]
+pub struct NeighbourList {
+    /// Pairs of particle i are `offsets[i]..offsets[i + 1]`.
+    pub offsets: Vec<usize>,
+    /// The partner j (> i) of each pair, ascending within a row.
+    pub partners: Vec<u32>,
+    /// The tangential displacement of each pair's contact (zero when apart).
+    pub history: Vec<[f64; 3]>,
+    /// Positions at the last build.
+    pub reference: Vec<[f64; 3]>,
+    /// Builds so far.
+    pub builds: u64,
+}
+
+/// The periodic box and pair range a list is built for.
+#[derive(Debug, Clone, Copy)]
+pub struct Geometry {
+    /// Box side along x [m].
+    pub side_x: f64,
+    /// Box side along z [m].
+    pub side_z: f64,
+    /// Pairs are listed when `distance < Ri + Rj + reach`, with reach the
+    /// interaction range beyond contact plus the skin [m].
+    pub reach: f64,
+    /// Largest radius [m].
+    pub max_radius: f64,
+}
+
+impl NeighbourList {
+    /// Whether any particle has moved more than `skin / 2` since the build.
+    pub fn needs_rebuild(&self, positions: &[[f64; 3]], geometry: &Geometry, skin: f64) -> bool {
+        if self.reference.len() != positions.len() {
+            return true;
+        }
+        let limit = 0.25 * skin * skin;
+        positions.par_iter().zip(&self.reference).any(|(p, r)| {
+            let dx = periodic(p[0] - r[0], geometry.side_x);
+            let dy = p[1] - r[1];
+            let dz = periodic(p[2] - r[2], geometry.side_z);
+            dx * dx + dy * dy + dz * dz > limit
+        })
+    }
+
+    /// Rebuilds the list, keeping the history of surviving pairs.
+    pub fn rebuild(&mut self, positions: &[[f64; 3]], radii: &[f64], geometry: &Geometry, chunks: usize) {
+        let n = positions.len();
+        let cell = 2.0 * geometry.max_radius + geometry.reach;
+        let nx = ((geometry.side_x / cell).floor() as usize).max(1);
+        let nz = ((geometry.side_z / cell).floor() as usize).max(1);
+        let (cx, cz) = (geometry.side_x / nx as f64, geometry.side_z / nz as f64);
+        let y_max = positions.iter().map(|p| p[1]).fold(0.0f64, f64::max);
+        let y_min = positions.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min).min(0.0);
+        let ny = (((y_max - y_min) / cell).floor() as usize + 1).max(1);
+        let cell_of = |p: &[f64; 3]| {
+            let ix = ((p[0] / cx).floor() as isize).rem_euclid(nx as isize) as usize;
+            let iz = ((p[2] / cz).floor() as isize).rem_euclid(nz as isize) as usize;
+            let iy = (((p[1] - y_min) / cell).floor() as usize).min(ny - 1);
+            (ix, iy, iz)
+        };
+        let index = |ix: usize, iy: usize, iz: usize| (iy * nz + iz) * nx + ix;
+        // Counting sort of particles into cells.
+        let cells = nx * ny * nz;
+        let mut start = vec![0usize; cells + 1];
+        let particle_cell: Vec<usize> = positions
+            .iter()
+            .map(|p| {
+                let (ix, iy, iz) = cell_of(p);
+                index(ix, iy, iz)
+            })
+            .collect();
+        for &c in &particle_cell {
+            start[c + 1] += 1;
+        }
+        for c in 0..cells {
+            start[c + 1] += start[c];
+        }
+        let mut fill = start.clone();
+        let mut members = vec![0u32; n];
+        for (i, &c) in particle_cell.iter().enumerate() {
+            members[fill[c]] = i as u32;
+            fill[c] += 1;
+        }
+        // Neighbour cells (with periodic wrap in x and z; no duplicates when
+        // a side holds fewer than three cells).
+        let offsets_x: Vec<usize> = wrap_offsets(nx);
+        let offsets_z: Vec<usize> = wrap_offsets(nz);
+        let chunk = n.div_ceil(chunks.max(1)).max(1);
+        let old = std::mem::take(self);
+        let rows: Vec<Rows> = (0..n)
+            .collect::<Vec<_>>()
+            .par_chunks(chunk)
+            .map(|range| {
+                let mut counts = Vec::with_capacity(range.len());
+                let mut partners = Vec::new();
+                let mut history = Vec::new();
+                let mut row: Vec<u32> = Vec::with_capacity(64);
+                for &i in range {
+                    row.clear();
+                    let p = positions[i];
+                    let (ix, iy, iz) = cell_of(&p);
+                    for dy in [-1isize, 0, 1] {
+                        let jy = iy as isize + dy;
+                        if jy < 0 || jy >= ny as isize {
+                            continue;
+                        }
+                        for &ox in &offsets_x {
+                            for &oz in &offsets_z {
+                                let c = index((ix + ox) % nx, jy as usize, (iz + oz) % nz);
+                                for &j in &members[start[c]..start[c + 1]] {
+                                    if (j as usize) <= i {
+                                        continue;
+                                    }
+                                    let q = positions[j as usize];
+                                    let dx = periodic(q[0] - p[0], geometry.side_x);
+                                    let dy = q[1] - p[1];
+                                    let dz = periodic(q[2] - p[2], geometry.side_z);
+                                    let range = radii[i] + radii[j as usize] + geometry.reach;
+                                    if dx * dx + dy * dy + dz * dz < range * range {
+                                        row.push(j);
+                                    }
+                                }
+                            }
+                        }
+                    }
+                    row.sort_unstable();
+                    row.dedup();
+                    // Carry the history of pairs that were listed before (both rows ascending).
+                    let (old_start, old_end) = if old.offsets.len() == n + 1 {
+                        (old.offsets[i], old.offsets[i + 1])
+                    } else {
+                        (0, 0)
+                    };
+                    let mut k = old_start;
+                    for &j in &row {
+                        while k < old_end && old.partners[k] < j {
+                            k += 1;
+                        }
+                        let carried = if k < old_end && old.partners[k] == j {
+                            old.history[k]
+                        } else {
+                            [0.0; 3]
+                        };
+                        partners.push(j);
+                        history.push(carried);
+                    }
+                    counts.push(row.len());
+                }
+                (counts, partners, history)
+            })
+            .collect();
+        let mut offsets = Vec::with_capacity(n + 1);
+        offsets.push(0);
+        let mut partners = Vec::new();
+        let mut history = Vec::new();
+        for (counts, p, h) in rows {
+            for count in counts {
+                let last = *offsets.last().unwrap_or(&0);
+                offsets.push(last + count);
+            }
+            partners.extend(p);
+            history.extend(h);
+        }
+        *self = NeighbourList {
+            offsets,
+            partners,
+            history,
+            reference: positions.to_vec(),
+            builds: old.builds + 1,
+        };
+    }
+}
+
+/// One chunk's rows: pair counts per particle, partners, histories.
+type Rows = (Vec<usize>, Vec<u32>, Vec<[f64; 3]>);
+
+fn wrap_offsets(cells: usize) -> Vec<usize> {
+    match cells {
+        1 => vec![0],
+        2 => vec![0, 1],
+        _ => vec![cells - 1, 0, 1],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pairs_across_the_periodic_sides_are_found_and_history_survives_a_rebuild() {
+        // Three particles: 0 and 1 touch across the x side, 2 is far away.
+        let side = 10.0;
+        let positions = vec![[0.2, 1.0, 5.0], [9.9, 1.0, 5.0], [5.0, 1.0, 5.0]];
+        let radii = vec![0.2, 0.2, 0.2];
+        let geometry = Geometry {
+            side_x: side,
+            side_z: side,
+            reach: 0.1,
+            max_radius: 0.2,
+        };
+        let mut list = NeighbourList::default();
+        list.rebuild(&positions, &radii, &geometry, 2);
+        assert_eq!(list.offsets, vec![0, 1, 1, 1]);
+        assert_eq!(list.partners, vec![1]);
+        list.history[0] = [1.0, 2.0, 3.0];
+        let moved = vec![[0.25, 1.0, 5.0], [9.95, 1.0, 5.0], [5.0, 1.0, 5.0]];
+        assert!(list.needs_rebuild(&moved, &geometry, 0.05));
+        list.rebuild(&moved, &radii, &geometry, 1);
+        assert_eq!(
+            list.history[0].map(f64::to_bits),
+            [1.0f64, 2.0, 3.0].map(f64::to_bits),
+            "the contact keeps its spring"
+        );
+        assert_eq!(list.builds, 2);
+    }
+
+    #[test]
+    fn minimum_image() {
+        assert!((periodic(9.8, 10.0) - (-0.2)).abs() < 1e-12);
+        assert!((periodic(-9.8, 10.0) - 0.2).abs() < 1e-12);
+        assert!((periodic(3.0, 10.0) - 3.0).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,518 @@
+//! DEM physics tests. Each states the physics it checks; references are
+//! Hertz theory, the energy integral of the field, or the force laws in
+//! closed form, never values printed by this code.
+#![allow(
+    clippy::field_reassign_with_default,
+    reason = "tests change one or two values of the default scene"
+)]
+
+use super::*;
+use std::sync::atomic::AtomicBool;
+
+const R: f64 = 5e-6;
+
+/// A scene for a few particles placed by hand: vdW off, weak field, image
+/// force off, unless a test changes them.
+fn bare_scene() -> DemScene {
+    let mut scene = DemScene::default();
+    scene.material.hamaker_j = 0.0;
+    scene.field.field_v_per_m = 1.0;
+    scene.field.image_force = false;
+    scene.run.time_step_fraction = 0.01;
+    scene
+}
+
+fn mass() -> f64 {
+    2500.0 * 4.0 / 3.0 * std::f64::consts::PI * R.powi(3)
+}
+
+/// Runs a two-body collision; returns (rebound speed / impact speed, contact duration).
+fn collide(
+    scene: DemScene,
+    positions: Vec<[f64; 3]>,
+    velocities: Vec<[f64; 3]>,
+    separation: impl Fn(&Simulation) -> f64,
+) -> (f64, f64) {
+    let radii = vec![R; positions.len()];
+    let mut sim = Simulation::from_arrangement(scene, positions, radii).unwrap();
+    sim.particles.velocity = velocities;
+    let approach = |sim: &Simulation| -> f64 {
+        let v = &sim.particles.velocity;
+        if v.len() == 2 { v[1][0] - v[0][0] } else { v[0][1] }
+    };
+    let before = approach(&sim).abs();
+    let (mut touching, mut start, mut end) = (false, 0.0, 0.0);
+    for _ in 0..2_000_000 {
+        sim.step().unwrap();
+        let overlapping = separation(&sim) < 0.0;
+        if overlapping && !touching {
+            touching = true;
+            start = sim.time_s;
+        }
+        if touching && !overlapping {
+            end = sim.time_s;
+            break;
+        }
+    }
+    assert!(end > start, "the collision ended");
+    (approach(&sim).abs() / before, end - start)
+}
+
+fn binary(restitution: f64, speed: f64) -> (f64, f64) {
+    let mut scene = bare_scene();
+    scene.material.restitution = restitution;
+    let mid = 0.5 * scene.box_side_m();
+    let gap = 0.05 * R;
+    let positions = vec![[mid - R - gap, 1.0, mid], [mid + R + gap, 1.0, mid]];
+    let velocities = vec![[0.5 * speed, 0.0, 0.0], [-0.5 * speed, 0.0, 0.0]];
+    collide(scene, positions, velocities, |sim| {
+        let p = &sim.particles.position;
+        (p[1][0] - p[0][0]) - 2.0 * R
+    })
+}
+
+#[test]
+fn head_on_collision_rebounds_with_the_restitution_and_lasts_the_hertz_time() {
+    let speed = 0.1;
+    let (e, _) = binary(0.5, speed);
+    assert!((e - 0.5).abs() < 0.02 * 0.5, "restitution {e}");
+    // Undamped: duration 2.868 (m*^2 / (R* Y*^2 v))^(1/5) with m* = m/2, R* = R/2.
+    let (e1, duration) = binary(1.0, speed);
+    assert!((e1 - 1.0).abs() < 0.02, "{e1}");
+    let y_star = forces::effective_modulus(1e7, 0.29);
+    let hertz = 2.868 * ((0.5 * mass()).powi(2) / (0.5 * R * y_star * y_star * speed)).powf(0.2);
+    assert!(
+        (duration / hertz - 1.0).abs() < 0.05,
+        "duration {duration:e} vs Hertz {hertz:e}"
+    );
+}
+
+fn wall(restitution: f64, speed: f64) -> (f64, f64) {
+    let mut scene = bare_scene();
+    scene.material.restitution = restitution;
+    let mid = 0.5 * scene.box_side_m();
+    collide(scene, vec![[mid, 1.02 * R, mid]], vec![[0.0, -speed, 0.0]], |sim| {
+        sim.particles.position[0][1] - R
+    })
+}
+
+#[test]
+fn wall_impact_rebounds_with_the_restitution_and_lasts_the_hertz_time() {
+    let speed = 0.2;
+    let (e, _) = wall(0.5, speed);
+    assert!((e - 0.5).abs() < 0.02 * 0.5, "restitution {e}");
+    let (e1, duration) = wall(1.0, speed);
+    assert!((e1 - 1.0).abs() < 0.02, "{e1}");
+    // Sphere on the plate: m* = m, R* = R.
+    let y_star = forces::effective_modulus(1e7, 0.29);
+    let hertz = 2.868 * (mass().powi(2) / (R * y_star * y_star * speed)).powf(0.2);
+    assert!(
+        (duration / hertz - 1.0).abs() < 0.05,
+        "duration {duration:e} vs Hertz {hertz:e}"
+    );
+}
+
+#[test]
+fn particle_pressed_on_the_plate_settles_at_the_hertz_overlap() {
+    // A constant force F = q E (image force off) balances K delta^(3/2),
+    // K = (4/3) Y* sqrt(R): delta = (F / K)^(2/3).
+    let mut scene = bare_scene();
+    scene.field.field_v_per_m = 1e6;
+    scene.run.time_step_fraction = 0.1;
+    let mid = 0.5 * scene.box_side_m();
+    let mut sim = Simulation::from_arrangement(scene, vec![[mid, R, mid]], vec![R]).unwrap();
+    for _ in 0..200_000 {
+        sim.step().unwrap();
+    }
+    let force = forces::charge_per_field(R, 2.0) * 1e6 * 1e6;
+    let stiffness = forces::hertz_stiffness(forces::effective_modulus(1e7, 0.29), R);
+    let expected = (force / stiffness).powf(2.0 / 3.0);
+    let overlap = R - sim.particles.position[0][1];
+    assert!(
+        (overlap / expected - 1.0).abs() < 0.01,
+        "overlap {overlap:e} vs Hertz {expected:e}"
+    );
+    assert!(sim.max_speed_m_per_s < 1e-6);
+}
+
+#[test]
+fn van_der_waals_at_minimum_separation_through_the_simulation() {
+    // Two touching spheres (h < h_min) attract with Eq. 2.7 at h_min; a
+    // sphere on the plate with the sphere-plane limit. Both are close to
+    // Ha R / (12 h^2) and Ha R / (6 h^2) at h << R.
+    let mut scene = bare_scene();
+    scene.material.hamaker_j = 6.5e-20;
+    scene.material.sliding_friction = 0.0;
+    let mid = 0.5 * scene.box_side_m();
+    let gap = 0.5e-9;
+    let sim = Simulation::from_arrangement(
+        scene.clone(),
+        vec![[mid - R - 0.5 * gap, 1.0, mid], [mid + R + 0.5 * gap, 1.0, mid]],
+        vec![R, R],
+    )
+    .unwrap();
+    let h_min = 1e-9;
+    let pull = sim.particles.force[0][0];
+    assert!(
+        (pull / forces::vdw_spheres(6.5e-20, R, R, h_min) - 1.0).abs() < 1e-9,
+        "{pull:e}"
+    );
+    assert!((pull / (6.5e-20 * R / (12.0 * h_min * h_min)) - 1.0).abs() < 1e-3);
+    let plate = Simulation::from_arrangement(scene, vec![[mid, R + 0.5e-9, mid]], vec![R]).unwrap();
+    let field = forces::charge_per_field(R, 2.0) * 1.0;
+    let pull = -(plate.particles.force[0][1] + field);
+    assert!(
+        (pull / (6.5e-20 * R / (6.0 * h_min * h_min)) - 1.0).abs() < 1e-3,
+        "{pull:e}"
+    );
+}
+
+#[test]
+fn charged_particle_falls_as_the_energy_integral_of_coulomb_and_image_force() {
+    // Alone, with q E plus the image force: (1/2) m v^2 = q E (y0 - y) + q^2/(16 pi eps0) (1/y - 1/y0).
+    let mut scene = bare_scene();
+    scene.field.field_v_per_m = 1e5;
+    scene.field.image_force = true;
+    scene.run.time_step_fraction = 0.2;
+    let mid = 0.5 * scene.box_side_m();
+    let y0 = 20.0 * R;
+    let mut sim = Simulation::from_arrangement(scene, vec![[mid, y0, mid]], vec![R]).unwrap();
+    let q = forces::charge_per_field(R, 2.0) * 1e5;
+    let k = q * q / (16.0 * std::f64::consts::PI * forces::EPSILON_0);
+    let mut checked = 0;
+    while sim.particles.position[0][1] > 2.0 * R {
+        sim.step().unwrap();
+        let y = sim.particles.position[0][1];
+        let v = sim.particles.velocity[0][1];
+        let expected = (2.0 / mass() * (q * 1e5 * (y0 - y) + k * (1.0 / y - 1.0 / y0))).sqrt();
+        if sim.steps.is_multiple_of(500) {
+            assert!(
+                (v.abs() / expected - 1.0).abs() < 1e-4,
+                "at y = {y:e}: {v} vs {expected}"
+            );
+            assert!(v < 0.0, "towards the plate");
+            checked += 1;
+        }
+    }
+    assert!(checked > 10);
+}
+
+#[test]
+fn energy_is_conserved_without_damping_friction_or_cohesion() {
+    // 27 particles bounce on the plate and each other in a uniform field with
+    // e = 1, mu_s = mu_r = 0, Ha = 0: velocity Verlet must not drift. Its
+    // error per collision falls steeply with the step (measured 8e-4, 1e-4,
+    // 1e-5 of the total over the same time at 0.2, 0.1, 0.05 t_R: the Hertz
+    // force is not smooth at first touch), so the check runs at 0.05 t_R,
+    // and a second run at 0.1 t_R must be worse (convergence, not luck).
+    let drift_at = |fraction: f64| -> (f64, f64) {
+        let mut scene = bare_scene();
+        scene.material.restitution = 1.0;
+        scene.material.sliding_friction = 0.0;
+        scene.material.rolling_friction = 0.0;
+        scene.field.field_v_per_m = 1e5;
+        scene.run.time_step_fraction = fraction;
+        scene.run.max_overlap_fraction = 0.9;
+        let side = scene.box_side_m();
+        let mut positions = Vec::new();
+        for a in 0..3 {
+            for b in 0..3 {
+                for c in 0..3 {
+                    positions.push([
+                        (a as f64 + 0.5) * side / 3.0 + 0.3 * R * c as f64,
+                        (3.0 + 3.0 * c as f64) * R,
+                        (b as f64 + 0.5) * side / 3.0,
+                    ]);
+                }
+            }
+        }
+        let radii = vec![R; positions.len()];
+        let mut sim = Simulation::from_arrangement(scene, positions, radii).unwrap();
+        let start = sim.conservative_energy();
+        let scale: f64 = (0..sim.particles.len())
+            .map(|i| forces::charge_per_field(R, 2.0) * 1e10 * sim.particles.position[i][1])
+            .sum();
+        let mut samples = Vec::new();
+        for step in 0..100_000 {
+            sim.step().unwrap();
+            if step % 1000 == 999 {
+                samples.push((sim.conservative_energy() - start) / scale);
+            }
+        }
+        assert!(sim.kinetic_energy_j > 0.0, "still bouncing");
+        let worst = samples.iter().fold(0.0f64, |m, s| m.max(s.abs()));
+        let half = samples.len() / 2;
+        let early: f64 = samples[..half].iter().sum::<f64>() / half as f64;
+        let late: f64 = samples[half..].iter().sum::<f64>() / (samples.len() - half) as f64;
+        (worst, (late - early).abs())
+    };
+    let (worst, drift) = drift_at(0.05);
+    assert!(worst < 1e-4, "energy error {worst:e} of the field's energy");
+    assert!(drift < 2e-5, "drift {drift:e}");
+    let (coarse_worst, _) = drift_at(0.1);
+    assert!(
+        coarse_worst > worst,
+        "the error falls with the step: {coarse_worst:e} vs {worst:e}"
+    );
+}
+
+fn law_constants() -> Constants {
+    let sim = Simulation::from_arrangement(bare_scene(), vec![[1e-5, 1.0, 1e-5]], vec![R]).unwrap();
+    sim.constants
+}
+
+#[test]
+fn tangential_force_reaches_the_coulomb_limit_at_xi_max() {
+    // Eq. 2.5/2.6: |F_s| = mu_s |F_n| [1 - (1 - xi/xi_max)^(3/2)], reaching
+    // mu_s |F_n| at xi = xi_max and staying there while sliding.
+    let material = Material::default();
+    let constants = law_constants();
+    let ratio = (2.0 - 0.29) / (2.0 * (1.0 - 0.29));
+    let overlap: f64 = 1e-8;
+    let xi_max = 0.4 * ratio * overlap;
+    let normal = [0.0, -1.0, 0.0];
+    let dt = 1e-8;
+    let stiffness = forces::hertz_stiffness(constants.effective_modulus_pa, R);
+    let elastic = stiffness * overlap.powf(1.5);
+    for (fraction, expected) in [(0.5, 1.0 - 0.5f64.powf(1.5)), (1.0, 1.0), (3.0, 1.0)] {
+        // A stored tangential displacement of fraction * xi_max, at rest (no
+        // slip, so neither dashpot acts).
+        let mut history = [fraction * xi_max, 0.0, 0.0];
+        let force = contact_law(
+            [0.0; 3],
+            normal,
+            overlap,
+            R,
+            mass(),
+            &mut history,
+            dt,
+            &material,
+            &constants,
+            ratio,
+        );
+        assert!((force.normal / elastic - 1.0).abs() < 1e-12);
+        let magnitude = dot(force.tangential, force.tangential).sqrt();
+        assert!(
+            (magnitude / (0.4 * elastic) - expected).abs() < 1e-9,
+            "{fraction}: {magnitude:e}"
+        );
+        assert!(force.tangential[0] < 0.0, "opposes the displacement");
+        assert!(dot(history, history).sqrt() <= xi_max * (1.0 + 1e-12));
+    }
+    // Sliding fast, spring and dashpot together still stop at mu_s |F_n|.
+    let mut history = [0.0; 3];
+    let force = contact_law(
+        [10.0, 0.0, 0.0],
+        normal,
+        overlap,
+        R,
+        mass(),
+        &mut history,
+        dt,
+        &material,
+        &constants,
+        ratio,
+    );
+    let magnitude = dot(force.tangential, force.tangential).sqrt();
+    assert!((magnitude / (0.4 * elastic) - 1.0).abs() < 1e-9);
+}
+
+#[test]
+fn rolling_friction_stops_a_rolling_sphere_without_reversing() {
+    let mut scene = bare_scene();
+    scene.field.field_v_per_m = 1e6;
+    scene.run.time_step_fraction = 0.1;
+    let mid = 0.5 * scene.box_side_m();
+    // Settle it on the plate first, then set it rolling: v_x = 0.01 m/s, omega_z = -v_x / R.
+    let mut sim = Simulation::from_arrangement(scene, vec![[mid, R, mid]], vec![R]).unwrap();
+    for _ in 0..50_000 {
+        sim.step().unwrap();
+    }
+    sim.particles.velocity[0] = [0.01, 0.0, 0.0];
+    sim.particles.omega[0] = [0.0, 0.0, -0.01 / R];
+    // The centre may recoil only elastically once the roll stops: by at most
+    // the tangential spring's reach xi_s,max = mu_s (2 - nu)/(2 (1 - nu)) delta,
+    // delta the resting Hertz overlap.
+    let force = forces::charge_per_field(R, 2.0) * 1e12;
+    let delta = (force / forces::hertz_stiffness(forces::effective_modulus(1e7, 0.29), R)).powf(2.0 / 3.0);
+    let xi_max = 0.4 * (2.0 - 0.29) / (2.0 * (1.0 - 0.29)) * delta;
+    let start_x = sim.particles.position[0][0];
+    let mut farthest: f64 = 0.0;
+    let mut stopped_at = None;
+    let mut calm = 0;
+    for step in 0..2_000_000u64 {
+        sim.step().unwrap();
+        let w = sim.particles.omega[0][2];
+        let travelled = sim.particles.position[0][0] - start_x;
+        farthest = farthest.max(travelled);
+        assert!(w <= 0.0, "the spin reversed at step {step}: {w}");
+        assert!(
+            farthest - travelled <= xi_max,
+            "rolled back {:e} m at step {step}",
+            farthest - travelled
+        );
+        let v = sim.particles.velocity[0][0];
+        calm = if v.abs() < 1e-9 && w.abs() * R < 1e-9 {
+            calm + 1
+        } else {
+            0
+        };
+        if calm == 1000 {
+            stopped_at = Some(step);
+            break;
+        }
+    }
+    let stopped_at = stopped_at.expect("the sphere came to rest");
+    // It stays at rest: no chatter.
+    for _ in 0..20_000 {
+        sim.step().unwrap();
+        assert!(sim.particles.omega[0][2].abs() * R < 1e-9 && sim.particles.velocity[0][0].abs() < 1e-9);
+    }
+    assert!(stopped_at > 10 && farthest > 0.0);
+}
+
+#[test]
+fn contacts_across_the_periodic_side_collide() {
+    let scene = bare_scene();
+    let side = scene.box_side_m();
+    let gap = 0.05 * R;
+    // Particle 0 just inside x = 0, particle 1 just inside x = side: they meet across the side.
+    let positions = vec![[R + gap, 1.0, 0.5 * side], [side - R - gap, 1.0, 0.5 * side]];
+    let mut sim = Simulation::from_arrangement(scene, positions, vec![R, R]).unwrap();
+    sim.particles.velocity = vec![[-0.05, 0.0, 0.0], [0.05, 0.0, 0.0]];
+    let mut touched = false;
+    for _ in 0..200_000 {
+        sim.step().unwrap();
+        touched |= sim.particles.contacts[0] > 0;
+        if touched && sim.particles.contacts[0] == 0 {
+            break;
+        }
+    }
+    assert!(touched, "they met across the periodic side");
+    assert!(
+        sim.particles.velocity[0][0] > 0.0 && sim.particles.velocity[1][0] < 0.0,
+        "and rebounded"
+    );
+}
+
+#[test]
+fn too_large_a_time_step_is_caught() {
+    let mut scene = DemScene::default();
+    scene.particles = 50;
+    scene.field.field_v_per_m = 1e6;
+    scene.run.time_step_fraction = 1.0;
+    assert!(matches!(Simulation::new(scene), Err(DemError::TimeStepTooLarge { .. })));
+    let mut bad = DemScene::default();
+    bad.run.time_step_fraction = 1.5;
+    assert!(matches!(Simulation::new(bad), Err(DemError::Scene(_))));
+}
+
+#[test]
+fn an_overlap_beyond_the_limit_stops_the_run_naming_step_and_particle() {
+    let mut scene = DemScene::default();
+    scene.particles = 100;
+    scene.field.field_v_per_m = 1e6;
+    scene.run.max_overlap_fraction = 0.01;
+    let mut sim = Simulation::new(scene).unwrap();
+    let cancel = AtomicBool::new(false);
+    let error = sim.run(None, 1000, &cancel, &mut |_| {}, &mut Vec::new()).unwrap_err();
+    let DemError::Unstable { step, reason, .. } = &error else {
+        panic!("{error}")
+    };
+    assert!(*step > 0 && reason.contains("overlap"), "{error}");
+}
+
+fn small_run(threads: usize, steps: u64) -> Vec<[f64; 3]> {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+    pool.install(|| {
+        let mut scene = DemScene::default();
+        scene.particles = 300;
+        scene.field.field_v_per_m = 1e5;
+        let mut sim = Simulation::new(scene).unwrap();
+        for _ in 0..steps {
+            sim.step().unwrap();
+        }
+        sim.particles.position.clone()
+    })
+}
+
+#[test]
+fn same_scene_seed_and_threads_give_bit_identical_runs() {
+    for threads in [1, 2] {
+        let a = small_run(threads, 3000);
+        let b = small_run(threads, 3000);
+        let identical = a
+            .iter()
+            .zip(&b)
+            .all(|(p, q)| p.iter().zip(q).all(|(x, y)| x.to_bits() == y.to_bits()));
+        assert!(identical, "{threads} threads");
+    }
+}
+
+#[test]
+fn a_short_run_deposits_particles_and_reports_progress() {
+    let mut scene = DemScene::default();
+    scene.particles = 200;
+    scene.field.field_v_per_m = 1e6;
+    let mut sim = Simulation::new(scene).unwrap();
+    let cancel = AtomicBool::new(false);
+    let mut reports = 0;
+    let mut history = Vec::new();
+    let status = sim
+        .run(Some(20_000), 1000, &cancel, &mut |_| reports += 1, &mut history)
+        .unwrap();
+    assert_eq!(status, RunStatus::StepsDone);
+    assert_eq!(reports, 20);
+    assert!(sim.deposited > 0, "some particles reached the packing");
+    assert!(
+        sim.particles.position.iter().all(|p| p[1] > 0.0),
+        "none through the plate"
+    );
+    // Cancelling stops at the next report.
+    cancel.store(true, Ordering::Relaxed);
+    assert_eq!(
+        sim.run(None, 10, &cancel, &mut |_| {}, &mut history).unwrap(),
+        RunStatus::Cancelled
+    );
+}
+
+#[test]
+fn a_time_cap_ends_the_run_as_not_settled() {
+    let mut scene = DemScene::default();
+    scene.particles = 100;
+    scene.run.max_time_factor = 0.05;
+    let mut sim = Simulation::new(scene).unwrap();
+    let cancel = AtomicBool::new(false);
+    let status = sim.run(None, 1000, &cancel, &mut |_| {}, &mut Vec::new()).unwrap();
+    assert_eq!(status, RunStatus::NotSettled);
+}
+
+#[test]
+fn field_shapes_follow_table_4_2() {
+    let mut spec = FieldSpec {
+        field_v_per_m: 1e6,
+        shape: FieldShape::Elliptical,
+        arrangement_k: 0.4,
+        aspect_ratio: 2.0,
+        corner_quarters: false,
+        floor_fraction: 0.0,
+        image_force: true,
+    };
+    let side = 1.0;
+    // a = 0.4, b = 0.2 about the centre: E = (1 - dx^2/a^2 - dz^2/b^2) E_max.
+    assert!((local_field(&spec, side, side, 0.5, 0.5) - 1e6).abs() < 1e-6);
+    assert!((local_field(&spec, side, side, 0.7, 0.5) - 0.75e6).abs() < 1e-3);
+    assert!((local_field(&spec, side, side, 0.5, 0.6) - 0.75e6).abs() < 1e-3);
+    assert!(local_field(&spec, side, side, 0.95, 0.5).abs() < 1e-9);
+    spec.corner_quarters = true;
+    assert!(
+        (local_field(&spec, side, side, 0.0, 0.0) - 1e6).abs() < 1e-6,
+        "a quarter field at each corner"
+    );
+    spec.shape = FieldShape::Rectangular;
+    assert!((local_field(&spec, side, side, 0.7, 0.5) - 0.5e6).abs() < 1e-3);
+    spec.shape = FieldShape::Circular;
+    assert!((local_field(&spec, side, side, 0.7, 0.5) - 0.75e6).abs() < 1e-3);
+    spec.floor_fraction = 0.1;
+    assert!((local_field(&spec, side, side, 0.5, 0.95) - 1e5).abs() < 1e-3);
+}
