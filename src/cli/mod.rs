@@ -3,6 +3,7 @@
 //! standard error with exit status 2; a closed pipe is success.
 
 pub mod decay;
+pub mod dem;
 pub mod predict;
 
 use anyhow::Context;
@@ -31,6 +32,9 @@ pub enum Command {
     Decay(decay::DecayArgs),
     /// The interactive terminal UI (also plain `dustcake` on a terminal).
     Tui(TuiArgs),
+    /// Discrete element simulation of dust-cake formation (Chapters 3-4).
+    #[command(subcommand)]
+    Dem(dem::DemCommand),
 }
 
 /// Arguments of `dustcake tui`.
@@ -102,6 +106,7 @@ pub fn run(cli: Cli, out: &mut impl Write) -> anyhow::Result<Outcome> {
         Some(Command::Predict(args)) => predict::run(&args, out),
         Some(Command::Decay(args)) => decay::run(&args, out),
         Some(Command::Tui(args)) => run_tui(&args),
+        Some(Command::Dem(command)) => dem::run(&command, out),
         None => {
             use std::io::IsTerminal;
             if std::io::stdout().is_terminal() {

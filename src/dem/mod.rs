@@ -14,9 +14,12 @@
 //! - Rolling friction acts as a bounded deceleration of the spin: each half
 //!   kick lowers |omega| by at most `dt/2 sum(mu_r R |F_n|) / I` and never
 //!   past zero, so the torque cannot flip sign step to step at rest.
-//! - Parallel forces with rayon over a fixed number of chunks (the thread
-//!   count at construction), each with its own force buffers, summed in chunk
-//!   order: the same scene, seed and thread count give bit-identical runs.
+//! - Parallel with rayon: each listed pair's forces are written to its own
+//!   record (rows split in chunks), then each particle gathers its pairs in
+//!   ascending pair order (its rows as i, a transposed index as j), adds the
+//!   plate and the field, and takes its second half kick in the same pass.
+//!   No sum depends on the thread schedule: the same scene and seed give
+//!   bit-identical runs (on any thread count, in fact).
 
 pub mod forces;
 pub mod init;
@@ -27,7 +30,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use rayon::prelude::*;
 
-use neighbours::{Geometry, NeighbourList, periodic};
+use neighbours::{Geometry, NeighbourList, periodic, wrap};
 pub use scene::{DemScene, DemSceneError, FieldShape, FieldSpec, Material, RunControl, SizeDistribution};
 
 /// Why a run stopped with an error.
@@ -218,23 +221,53 @@ pub struct Constants {
     pub energy_budget_j: f64,
 }
 
-struct Buffers {
-    force: Vec<[f64; 3]>,
-    torque: Vec<[f64; 3]>,
-    rolling: Vec<f64>,
-    contacts: Vec<u32>,
-    max_overlap: (f64, usize),
+/// A chunk's index with its rows' histories and outputs.
+type ChunkRecords<'a> = (usize, &'a mut [[f64; 3]], &'a mut [PairOutput]);
+
+/// What each listed pair contributes, written by the pair pass and
+/// gathered per particle (i from its rows, j through the transpose).
+#[derive(Debug, Clone, Copy, Default)]
+struct PairOutput {
+    /// Force on i (the force on j is its negative) [N].
+    force_i: [f64; 3],
+    /// Torque on i [N m].
+    torque_i: [f64; 3],
+    /// Torque on j [N m].
+    torque_j: [f64; 3],
+    /// `mu_r R |F_n|` for i and for j [N m]; zero when not touching.
+    rolling: [f64; 2],
+    /// 1 when the pair overlaps.
+    touching: u32,
+    /// 1 when the pair exerts any force.
+    active: u32,
 }
 
-impl Buffers {
-    fn new(n: usize) -> Buffers {
-        Buffers {
-            force: vec![[0.0; 3]; n],
-            torque: vec![[0.0; 3]; n],
-            rolling: vec![0.0; n],
-            contacts: vec![0; n],
-            max_overlap: (0.0, 0),
-        }
+/// A half kick of translation and rotation; rolling friction (2.23) as a
+/// bounded deceleration of the spin that stops at zero.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn kick(
+    v: &mut [f64; 3],
+    w: &mut [f64; 3],
+    f: &[f64; 3],
+    t: &[f64; 3],
+    inverse_mass: f64,
+    inverse_inertia: f64,
+    rolling: f64,
+    half: f64,
+) {
+    for k in 0..3 {
+        v[k] += half * f[k] * inverse_mass;
+        w[k] += half * t[k] * inverse_inertia;
+    }
+    if rolling > 0.0 {
+        let spin = dot(*w, *w).sqrt();
+        let slow = half * rolling * inverse_inertia;
+        *w = if spin <= slow {
+            [0.0; 3]
+        } else {
+            scale(*w, (spin - slow) / spin)
+        };
     }
 }
 
@@ -309,7 +342,7 @@ pub struct Simulation {
     pub particles: Particles,
     /// The neighbour list.
     pub neighbours: NeighbourList,
-    buffers: Vec<Buffers>,
+    pair_output: Vec<PairOutput>,
     geometry: Geometry,
     /// Steps taken.
     pub steps: u64,
@@ -448,7 +481,7 @@ impl Simulation {
             constants,
             particles,
             neighbours: NeighbourList::default(),
-            buffers: (0..chunks).map(|_| Buffers::new(n)).collect(),
+            pair_output: Vec::new(),
             geometry,
             steps: 0,
             time_s: 0.0,
@@ -464,7 +497,8 @@ impl Simulation {
             &geometry,
             chunks,
         );
-        simulation.compute_forces()?;
+        simulation.pair_pass()?;
+        simulation.particle_pass(false)?;
         Ok(simulation)
     }
 
@@ -473,11 +507,17 @@ impl Simulation {
         self.constants.dt_s
     }
 
-    fn half_kick(&mut self) {
-        let half = 0.5 * self.constants.dt_s;
+    /// The first half kick and the drift, fused; returns the largest squared
+    /// displacement since the neighbour list was built.
+    fn kick_and_drift(&mut self) -> f64 {
+        let dt = self.constants.dt_s;
+        let half = 0.5 * dt;
+        let (sx, sz) = (self.constants.side_x_m, self.constants.side_z_m);
+        let reference = &self.neighbours.reference;
         let p = &mut self.particles;
-        p.velocity
+        p.position
             .par_iter_mut()
+            .zip(p.velocity.par_iter_mut())
             .zip(p.omega.par_iter_mut())
             .zip(p.force.par_iter().zip(p.torque.par_iter()))
             .zip(
@@ -486,45 +526,29 @@ impl Simulation {
                     .zip(p.inverse_inertia.par_iter())
                     .zip(p.rolling.par_iter()),
             )
-            .for_each(|(((v, w), (f, t)), ((&im, &ii), &rolling))| {
-                for k in 0..3 {
-                    v[k] += half * f[k] * im;
-                    w[k] += half * t[k] * ii;
-                }
-                if rolling > 0.0 {
-                    // Rolling friction (2.23) as a bounded deceleration of the spin.
-                    let spin = dot(*w, *w).sqrt();
-                    let slow = half * rolling * ii;
-                    *w = if spin <= slow {
-                        [0.0; 3]
-                    } else {
-                        scale(*w, (spin - slow) / spin)
-                    };
-                }
-            });
+            .zip(reference.par_iter())
+            .map(|(((((x, v), w), (f, t)), ((&im, &ii), &rolling)), r)| {
+                kick(v, w, f, t, im, ii, rolling, half);
+                x[0] = wrap(x[0] + dt * v[0], sx);
+                x[1] += dt * v[1];
+                x[2] = wrap(x[2] + dt * v[2], sz);
+                let dx = periodic(x[0] - r[0], sx);
+                let dy = x[1] - r[1];
+                let dz = periodic(x[2] - r[2], sz);
+                dx * dx + dy * dy + dz * dz
+            })
+            .reduce(|| 0.0, f64::max)
     }
 
-    fn drift(&mut self) {
-        let dt = self.constants.dt_s;
-        let (sx, sz) = (self.constants.side_x_m, self.constants.side_z_m);
-        let p = &mut self.particles;
-        p.position.par_iter_mut().zip(p.velocity.par_iter()).for_each(|(x, v)| {
-            x[0] = (x[0] + dt * v[0]).rem_euclid(sx);
-            x[1] += dt * v[1];
-            x[2] = (x[2] + dt * v[2]).rem_euclid(sz);
-        });
-    }
-
-    /// One velocity-Verlet step.
+    /// One velocity-Verlet step: half kick and drift, the neighbour list if
+    /// a particle has moved half the skin, forces, half kick.
     pub fn step(&mut self) -> Result<(), DemError> {
         if self.steps == 0 {
             self.initial_kinetic_j = self.kinetic_energy_j_now();
         }
-        self.half_kick();
-        self.drift();
-        if self
-            .neighbours
-            .needs_rebuild(&self.particles.position, &self.geometry, self.constants.skin_m)
+        let moved = self.kick_and_drift();
+        if moved > 0.25 * self.constants.skin_m * self.constants.skin_m
+            || self.neighbours.reference.len() != self.particles.len()
         {
             self.neighbours.rebuild(
                 &self.particles.position,
@@ -533,87 +557,48 @@ impl Simulation {
                 self.chunks,
             );
         }
-        self.compute_forces()?;
-        self.half_kick();
+        self.pair_pass()?;
         self.steps += 1;
         self.time_s += self.constants.dt_s;
-        self.measure()
+        self.particle_pass(true)
     }
 
-    fn measure(&mut self) -> Result<(), DemError> {
-        let p = &self.particles;
-        let (kinetic, max_speed_sq, worst) = (0..p.len())
-            .into_par_iter()
-            .map(|i| {
-                let v = p.velocity[i];
-                let w = p.omega[i];
-                let speed_sq = dot(v, v);
-                let ke = 0.5 * p.mass[i] * speed_sq + 0.5 * dot(w, w) / p.inverse_inertia[i];
-                let bad = !(ke.is_finite() && p.position[i][1].is_finite());
-                (ke, speed_sq, if bad { Some(i) } else { None })
-            })
-            .reduce(|| (0.0, 0.0, None), |a, b| (a.0 + b.0, a.1.max(b.1), a.2.or(b.2)));
-        if let Some(particle) = worst {
-            return Err(DemError::Unstable {
-                step: self.steps,
-                particle,
-                reason: "its position or velocity is not a number".to_string(),
-            });
-        }
-        let budget = 2.0 * (self.constants.energy_budget_j + self.initial_kinetic_j);
-        if kinetic > budget {
-            let particle = (0..p.len())
-                .max_by(|&a, &b| dot(p.velocity[a], p.velocity[a]).total_cmp(&dot(p.velocity[b], p.velocity[b])))
-                .unwrap_or(0);
-            return Err(DemError::Unstable {
-                step: self.steps,
-                particle,
-                reason: format!(
-                    "kinetic energy {kinetic:e} J exceeds twice all the energy the field, cohesion and the initial motion can supply ({budget:e} J); the fastest particle is named"
-                ),
-            });
-        }
-        self.kinetic_energy_j = kinetic;
-        self.max_speed_m_per_s = max_speed_sq.sqrt();
-        self.deposited = p.contacts.par_iter().filter(|&&c| c > 0).count();
-        Ok(())
-    }
-
-    /// Evaluates every force and torque at the current positions (with the
-    /// half-step velocities), updating the contact histories.
-    fn compute_forces(&mut self) -> Result<(), DemError> {
+    /// Every listed pair's forces at the current positions (with the
+    /// half-step velocities), updating the contact histories. Parallel over
+    /// fixed chunks of rows; each pair writes only its own record.
+    fn pair_pass(&mut self) -> Result<(), DemError> {
         let n = self.particles.len();
         let dt = self.constants.dt_s;
         let material = self.scene.material;
         let constants = self.constants;
         let particles = &self.particles;
         let list = &mut self.neighbours;
+        let pairs = list.partners.len();
+        if self.pair_output.len() != pairs {
+            self.pair_output.resize(pairs, PairOutput::default());
+        }
         let chunk = n.div_ceil(self.chunks).max(1);
         // Split the pair records at row boundaries so each chunk owns its rows.
-        let mut histories: Vec<&mut [[f64; 3]]> = Vec::with_capacity(self.chunks);
-        let mut rest: &mut [[f64; 3]] = &mut list.history;
+        let mut pieces: Vec<ChunkRecords> = Vec::with_capacity(self.chunks);
+        let mut history: &mut [[f64; 3]] = &mut list.history;
+        let mut output: &mut [PairOutput] = &mut self.pair_output;
         let mut consumed = 0;
         for k in 0..self.chunks {
-            let end_row = ((k + 1) * chunk).min(n);
-            let end = list.offsets[end_row];
-            let (head, tail) = rest.split_at_mut(end - consumed);
-            histories.push(head);
-            rest = tail;
+            let end = list.offsets[((k + 1) * chunk).min(n)];
+            let (h, h_rest) = history.split_at_mut(end - consumed);
+            let (o, o_rest) = output.split_at_mut(end - consumed);
+            pieces.push((k, h, o));
+            history = h_rest;
+            output = o_rest;
             consumed = end;
         }
         let offsets = &list.offsets;
         let partners = &list.partners;
         let tangent_ratio = (2.0 - material.poisson_ratio) / (2.0 * (1.0 - material.poisson_ratio));
-        self.buffers
-            .par_iter_mut()
-            .zip(histories.into_par_iter())
-            .enumerate()
-            .for_each(|(k, (buffer, history))| {
-                buffer.force.iter_mut().for_each(|f| *f = [0.0; 3]);
-                buffer.torque.iter_mut().for_each(|t| *t = [0.0; 3]);
-                buffer.rolling.iter_mut().for_each(|r| *r = 0.0);
-                buffer.contacts.iter_mut().for_each(|c| *c = 0);
-                buffer.max_overlap = (0.0, 0);
+        let worst = pieces
+            .into_par_iter()
+            .map(|(k, history, output)| {
+                let mut worst = (0.0f64, 0usize);
                 let first_row = (k * chunk).min(n);
                 let last_row = ((k + 1) * chunk).min(n);
                 let base = offsets[first_row];
@@ -632,8 +617,10 @@ impl Simulation {
                         let distance_sq = dot(d, d);
                         let reach = ri + rj + constants.vdw_cutoff_m;
                         let record = &mut history[pair - base];
+                        let out = &mut output[pair - base];
                         if distance_sq >= reach * reach {
                             *record = [0.0; 3];
+                            out.active = 0;
                             continue;
                         }
                         let distance = distance_sq.sqrt();
@@ -645,11 +632,15 @@ impl Simulation {
                                 forces::vdw_spheres(material.hamaker_j, ri, rj, gap.max(material.minimum_separation_m));
                             force_on_i = scale(normal, attraction);
                         }
+                        *out = PairOutput {
+                            active: 1,
+                            ..PairOutput::default()
+                        };
                         if gap < 0.0 {
                             let overlap = -gap;
                             let ratio = overlap / ri.min(rj);
-                            if ratio > buffer.max_overlap.0 {
-                                buffer.max_overlap = (ratio, i);
+                            if ratio > worst.0 {
+                                worst = (ratio, i);
                             }
                             let contact = pair_contact(
                                 particles,
@@ -665,54 +656,99 @@ impl Simulation {
                             );
                             sub(&mut force_on_i, scale(normal, contact.normal));
                             add(&mut force_on_i, contact.tangential);
-                            add(&mut buffer.torque[i], scale(cross(normal, contact.tangential), ri));
-                            add(&mut buffer.torque[j], scale(cross(normal, contact.tangential), rj));
-                            buffer.rolling[i] += material.rolling_friction * ri * contact.normal.abs();
-                            buffer.rolling[j] += material.rolling_friction * rj * contact.normal.abs();
-                            buffer.contacts[i] += 1;
-                            buffer.contacts[j] += 1;
+                            let twist = cross(normal, contact.tangential);
+                            out.torque_i = scale(twist, ri);
+                            out.torque_j = scale(twist, rj);
+                            out.rolling = [
+                                material.rolling_friction * ri * contact.normal.abs(),
+                                material.rolling_friction * rj * contact.normal.abs(),
+                            ];
+                            out.touching = 1;
                         } else {
                             *record = [0.0; 3];
                         }
-                        add(&mut buffer.force[i], force_on_i);
-                        sub(&mut buffer.force[j], force_on_i);
+                        out.force_i = force_on_i;
                     }
                 }
+                worst
+            })
+            .reduce(|| (0.0, 0), |a, b| if b.0 > a.0 { b } else { a });
+        self.check_overlap(worst)
+    }
+
+    fn check_overlap(&self, (ratio, particle): (f64, usize)) -> Result<(), DemError> {
+        if ratio > self.scene.run.max_overlap_fraction {
+            return Err(DemError::Unstable {
+                step: self.steps,
+                particle,
+                reason: format!(
+                    "an overlap of {:.1} % of its radius exceeds the limit of {:.1} % (run.max_overlap_fraction)",
+                    100.0 * ratio,
+                    100.0 * self.scene.run.max_overlap_fraction
+                ),
             });
-        // Sum the chunks in order, then add the plate and the field.
-        let buffers = &self.buffers;
+        }
+        Ok(())
+    }
+
+    /// Per particle: gathers the pair forces (its rows as i, the transpose
+    /// as j, each in ascending pair order, so the sum does not depend on
+    /// the threads), adds the plate and the field, and, when `kick`, gives
+    /// the second half kick and measures kinetic energy, speed and contacts.
+    fn particle_pass(&mut self, kick_after: bool) -> Result<(), DemError> {
+        let material = self.scene.material;
+        let constants = self.constants;
         let field = self.scene.field;
-        let particles = &mut self.particles;
+        let dt = constants.dt_s;
+        let half = 0.5 * dt;
+        let tangent_ratio = (2.0 - material.poisson_ratio) / (2.0 * (1.0 - material.poisson_ratio));
+        let list = &self.neighbours;
+        let output = &self.pair_output;
         let Particles {
             position,
             velocity,
             omega,
             radius,
             mass,
+            inverse_mass,
+            inverse_inertia,
             charge_per_field,
             force,
             torque,
             rolling,
             contacts,
             wall_history,
-            ..
-        } = particles;
-        let worst_wall = force
+        } = &mut self.particles;
+        let (position, radius, mass, charge_per_field) = (&*position, &*radius, &*mass, &*charge_per_field);
+        let (inverse_mass, inverse_inertia) = (&*inverse_mass, &*inverse_inertia);
+        let (kinetic, max_speed_sq, deposited, worst_wall, bad) = velocity
             .par_iter_mut()
-            .zip(torque.par_iter_mut())
+            .zip(omega.par_iter_mut())
+            .zip(force.par_iter_mut().zip(torque.par_iter_mut()))
             .zip(rolling.par_iter_mut().zip(contacts.par_iter_mut()))
             .zip(wall_history.par_iter_mut())
             .enumerate()
-            .map(|(i, (((f, t), (roll, count)), wall))| {
+            .map(|(i, ((((v, w), (f, t)), (roll, count)), wall))| {
                 let mut total_f = [0.0; 3];
                 let mut total_t = [0.0; 3];
                 let mut total_roll = 0.0;
-                let mut total_count = 0;
-                for buffer in buffers {
-                    add(&mut total_f, buffer.force[i]);
-                    add(&mut total_t, buffer.torque[i]);
-                    total_roll += buffer.rolling[i];
-                    total_count += buffer.contacts[i];
+                let mut total_count = 0u32;
+                for out in &output[list.offsets[i]..list.offsets[i + 1]] {
+                    if out.active != 0 {
+                        add(&mut total_f, out.force_i);
+                        add(&mut total_t, out.torque_i);
+                        total_roll += out.rolling[0];
+                        total_count += out.touching;
+                    }
+                }
+                for &pair in &list.by_partner[list.partner_offsets[i]..list.partner_offsets[i + 1]] {
+                    let out = &output[pair as usize];
+                    if out.active != 0 {
+                        sub(&mut total_f, out.force_i);
+                        add(&mut total_t, out.torque_j);
+                        total_roll += out.rolling[1];
+                        total_count += out.touching;
+                    }
                 }
                 let r = radius[i];
                 let x = position[i];
@@ -729,8 +765,8 @@ impl Simulation {
                     overlap_ratio = overlap / r;
                     let normal = [0.0, -1.0, 0.0];
                     let contact = wall_contact(
-                        velocity[i],
-                        omega[i],
+                        *v,
+                        *w,
                         r,
                         mass[i],
                         normal,
@@ -760,30 +796,55 @@ impl Simulation {
                 *t = total_t;
                 *roll = total_roll;
                 *count = total_count;
-                (overlap_ratio, i)
+                if kick_after {
+                    kick(v, w, f, t, inverse_mass[i], inverse_inertia[i], total_roll, half);
+                }
+                let speed_sq = dot(*v, *v);
+                let kinetic = 0.5 * mass[i] * speed_sq + 0.5 * dot(*w, *w) / inverse_inertia[i];
+                let bad = if kinetic.is_finite() && height.is_finite() {
+                    None
+                } else {
+                    Some(i)
+                };
+                (kinetic, speed_sq, usize::from(total_count > 0), (overlap_ratio, i), bad)
             })
-            .reduce(|| (0.0, 0), |a, b| if b.0 > a.0 { b } else { a });
-        let worst_pair = self
-            .buffers
-            .iter()
-            .map(|b| b.max_overlap)
-            .fold((0.0, 0), |a, b| if b.0 > a.0 { b } else { a });
-        let (ratio, particle) = if worst_wall.0 > worst_pair.0 {
-            worst_wall
-        } else {
-            worst_pair
-        };
-        if ratio > self.scene.run.max_overlap_fraction {
+            .reduce(
+                || (0.0, 0.0, 0, (0.0, 0), None),
+                |a, b| {
+                    (
+                        a.0 + b.0,
+                        a.1.max(b.1),
+                        a.2 + b.2,
+                        if b.3.0 > a.3.0 { b.3 } else { a.3 },
+                        a.4.or(b.4),
+                    )
+                },
+            );
+        self.check_overlap(worst_wall)?;
+        if let Some(particle) = bad {
+            return Err(DemError::Unstable {
+                step: self.steps,
+                particle,
+                reason: "its position or velocity is not a number".to_string(),
+            });
+        }
+        let budget = 2.0 * (self.constants.energy_budget_j + self.initial_kinetic_j);
+        if kick_after && kinetic > budget {
+            let p = &self.particles;
+            let particle = (0..p.len())
+                .max_by(|&a, &b| dot(p.velocity[a], p.velocity[a]).total_cmp(&dot(p.velocity[b], p.velocity[b])))
+                .unwrap_or(0);
             return Err(DemError::Unstable {
                 step: self.steps,
                 particle,
                 reason: format!(
-                    "an overlap of {:.1} % of its radius exceeds the limit of {:.1} % (run.max_overlap_fraction)",
-                    100.0 * ratio,
-                    100.0 * self.scene.run.max_overlap_fraction
+                    "kinetic energy {kinetic:e} J exceeds twice all the energy the field, cohesion and the initial motion can supply ({budget:e} J); the fastest particle is named"
                 ),
             });
         }
+        self.kinetic_energy_j = kinetic;
+        self.max_speed_m_per_s = max_speed_sq.sqrt();
+        self.deposited = deposited;
         Ok(())
     }
 
@@ -1007,7 +1068,8 @@ fn contact_law(
     }
     let length = length.max(f64::MIN_POSITIVE);
     let limit = material.sliding_friction * normal_force.abs();
-    let magnitude = limit * (1.0 - (1.0 - length / xi_max).powf(1.5));
+    let remaining = 1.0 - length / xi_max;
+    let magnitude = limit * (1.0 - remaining * remaining.sqrt());
     let mut tangential = scale(xi, -magnitude / length);
     // Eq. 2.5 dissipates nothing below the sliding limit, so a resting
     // contact would ring forever; as LIGGGHTS's `tangential history` does,

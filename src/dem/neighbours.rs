@@ -7,10 +7,31 @@
 
 use rayon::prelude::*;
 
-/// Minimum-image difference along a periodic side of length `side`.
+/// Minimum-image difference along a periodic side of length `side`, for
+/// coordinates wrapped into `[0, side)` (so `|delta| < side`). Branches, not
+/// `round`, which is a library call on the baseline x86-64 target.
 #[inline]
 pub fn periodic(delta: f64, side: f64) -> f64 {
-    delta - side * (delta / side).round()
+    if delta > 0.5 * side {
+        delta - side
+    } else if delta < -0.5 * side {
+        delta + side
+    } else {
+        delta
+    }
+}
+
+/// Wraps a coordinate that moved less than one side back into `[0, side)`
+/// (cheaper than `rem_euclid`, an fmod call).
+#[inline]
+pub fn wrap(x: f64, side: f64) -> f64 {
+    if x >= side {
+        x - side
+    } else if x < 0.0 {
+        x + side
+    } else {
+        x
+    }
 }
 
 /// The half neighbour list in compressed rows.
@@ -24,6 +45,11 @@ pub struct NeighbourList {
     pub history: Vec<[f64; 3]>,
     /// Positions at the last build.
     pub reference: Vec<[f64; 3]>,
+    /// The transpose: pairs in which particle j is the partner are
+    /// `by_partner[partner_offsets[j]..partner_offsets[j + 1]]`, ascending.
+    pub partner_offsets: Vec<usize>,
+    /// Pair indices grouped by partner.
+    pub by_partner: Vec<u32>,
     /// Builds so far.
     pub builds: u64,
 }
@@ -176,11 +202,28 @@ impl NeighbourList {
             partners.extend(p);
             history.extend(h);
         }
+        // The transpose, by a counting sort of the partners (stable, so each
+        // particle's pairs stay in ascending pair order).
+        let mut partner_offsets = vec![0usize; n + 1];
+        for &j in &partners {
+            partner_offsets[j as usize + 1] += 1;
+        }
+        for j in 0..n {
+            partner_offsets[j + 1] += partner_offsets[j];
+        }
+        let mut fill = partner_offsets.clone();
+        let mut by_partner = vec![0u32; partners.len()];
+        for (pair, &j) in partners.iter().enumerate() {
+            by_partner[fill[j as usize]] = pair as u32;
+            fill[j as usize] += 1;
+        }
         *self = NeighbourList {
             offsets,
             partners,
             history,
             reference: positions.to_vec(),
+            partner_offsets,
+            by_partner,
             builds: old.builds + 1,
         };
     }
@@ -217,6 +260,8 @@ mod tests {
         list.rebuild(&positions, &radii, &geometry, 2);
         assert_eq!(list.offsets, vec![0, 1, 1, 1]);
         assert_eq!(list.partners, vec![1]);
+        assert_eq!(list.partner_offsets, vec![0, 0, 1, 1]);
+        assert_eq!(list.by_partner, vec![0]);
         list.history[0] = [1.0, 2.0, 3.0];
         let moved = vec![[0.25, 1.0, 5.0], [9.95, 1.0, 5.0], [5.0, 1.0, 5.0]];
         assert!(list.needs_rebuild(&moved, &geometry, 0.05));
@@ -234,5 +279,7 @@ mod tests {
         assert!((periodic(9.8, 10.0) - (-0.2)).abs() < 1e-12);
         assert!((periodic(-9.8, 10.0) - 0.2).abs() < 1e-12);
         assert!((periodic(3.0, 10.0) - 3.0).abs() < 1e-12);
+        assert!((wrap(10.5, 10.0) - 0.5).abs() < 1e-12);
+        assert!((wrap(-0.5, 10.0) - 9.5).abs() < 1e-12);
     }
 }

@@ -447,6 +447,15 @@ fn same_scene_seed_and_threads_give_bit_identical_runs() {
             .all(|(p, q)| p.iter().zip(q).all(|(x, y)| x.to_bits() == y.to_bits()));
         assert!(identical, "{threads} threads");
     }
+    // Every sum runs in pair order, whatever the schedule: even the thread
+    // count does not change a bit.
+    let one = small_run(1, 3000);
+    let two = small_run(2, 3000);
+    assert!(
+        one.iter()
+            .zip(&two)
+            .all(|(p, q)| p.iter().zip(q).all(|(x, y)| x.to_bits() == y.to_bits()))
+    );
 }
 
 #[test]
