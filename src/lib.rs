@@ -8,6 +8,7 @@
 //! shells ([`cli`], and later `tui`) parse and print at the edges through
 //! [`units`] and never get imported by the physics rooms.
 
+pub mod analysis;
 pub mod cli;
 pub mod dem;
 pub mod deposit;

@@ -104,6 +104,11 @@ pub struct DemRunArgs {
     /// Leave out the image force.
     #[arg(long)]
     pub no_image_force: bool,
+    /// Start from these particles (CSV with header x,y,z,radius in metres,
+    /// y normal to the plate; extra columns ignored) at rest, instead of a
+    /// random arrangement.
+    #[arg(long, value_name = "FILE")]
+    pub initial: Option<PathBuf>,
     /// Run exactly this many steps and stop (for benchmarks).
     #[arg(long)]
     pub steps: Option<u64>,
@@ -290,6 +295,57 @@ pub fn write_run(out: &Path, record: &RunRecord, sim: &Simulation, history: &[Hi
     })
 }
 
+/// Reads `x,y,z,radius` columns (by header name) of a particle CSV.
+pub fn read_particles(path: &Path) -> anyhow::Result<(Vec<[f64; 3]>, Vec<f64>)> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read particles '{}'", path.display()))?;
+    let mut lines = text.lines().enumerate();
+    let (_, header) = lines.next().with_context(|| format!("'{}' is empty", path.display()))?;
+    let names: Vec<&str> = header.split(',').map(str::trim).collect();
+    let column = |name: &str| {
+        names
+            .iter()
+            .position(|n| *n == name)
+            .with_context(|| format!("'{}' has no column '{name}' in its header '{header}'", path.display()))
+    };
+    let columns = [column("x")?, column("y")?, column("z")?, column("radius")?];
+    let mut positions = Vec::new();
+    let mut radii = Vec::new();
+    for (index, line) in lines {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let fields: Vec<&str> = line.split(',').collect();
+        let mut values = [0.0; 4];
+        for (value, &c) in values.iter_mut().zip(&columns) {
+            *value = fields
+                .get(c)
+                .and_then(|f| f.trim().parse::<f64>().ok())
+                .filter(|v| v.is_finite())
+                .with_context(|| {
+                    format!(
+                        "line {} of '{}' is not a row of numbers: '{line}'",
+                        index + 1,
+                        path.display()
+                    )
+                })?;
+        }
+        if values[3] <= 0.0 {
+            bail!(
+                "line {} of '{}' has a radius of {} m; it must be positive",
+                index + 1,
+                path.display(),
+                values[3]
+            );
+        }
+        positions.push([values[0], values[1], values[2]]);
+        radii.push(values[3]);
+    }
+    if positions.is_empty() {
+        bail!("'{}' holds no particles", path.display());
+    }
+    Ok((positions, radii))
+}
+
 /// Runs `dem`.
 pub fn run(command: &DemCommand, out: &mut impl Write) -> anyhow::Result<Outcome> {
     match command {
@@ -328,8 +384,12 @@ fn run_one(args: &DemRunArgs, out: &mut impl Write) -> anyhow::Result<Outcome> {
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     let particles = scene.particles;
+    let initial = args.initial.as_deref().map(read_particles).transpose()?;
     let (sim, status, error, history, wall) = pool.install(|| -> anyhow::Result<_> {
-        let mut sim = Simulation::new(scene.clone())?;
+        let mut sim = match initial {
+            Some((positions, radii)) => Simulation::from_arrangement(scene.clone(), positions, radii)?,
+            None => Simulation::new(scene.clone())?,
+        };
         let mut history = Vec::new();
         let start = Instant::now();
         let mut progress = |p: &crate::dem::Progress| {
@@ -372,9 +432,9 @@ fn run_one(args: &DemRunArgs, out: &mut impl Write) -> anyhow::Result<Outcome> {
     write_run(&args.out, &record, &sim, &history)?;
     writeln!(
         out,
-        "{}: {} after {} steps ({:.4e} s simulated) in {:.2} s wall, {:.3e} particle-steps/s on {} threads; wrote {}",
+        "{}{} after {} steps ({:.4e} s simulated) in {:.2} s wall, {:.3e} particle-steps/s on {} threads; wrote {}",
         status,
-        error.as_deref().unwrap_or("ok"),
+        error.as_deref().map(|e| format!(" ({e})")).unwrap_or_default(),
         sim.steps,
         sim.time_s,
         wall,

@@ -2,6 +2,7 @@
 //! pure library and prints. Errors reach the user as one sentence on
 //! standard error with exit status 2; a closed pipe is success.
 
+pub mod analyze;
 pub mod decay;
 pub mod dem;
 pub mod predict;
@@ -32,6 +33,8 @@ pub enum Command {
     Decay(decay::DecayArgs),
     /// The interactive terminal UI (also plain `dustcake` on a terminal).
     Tui(TuiArgs),
+    /// The structure of a packing: core packing fraction, coordination, contact diameters.
+    Analyze(analyze::AnalyzeArgs),
     /// Discrete element simulation of dust-cake formation (Chapters 3-4).
     #[command(subcommand)]
     Dem(dem::DemCommand),
@@ -107,6 +110,7 @@ pub fn run(cli: Cli, out: &mut impl Write) -> anyhow::Result<Outcome> {
         Some(Command::Decay(args)) => decay::run(&args, out),
         Some(Command::Tui(args)) => run_tui(&args),
         Some(Command::Dem(command)) => dem::run(&command, out),
+        Some(Command::Analyze(args)) => analyze::run(&args, out),
         None => {
             use std::io::IsTerminal;
             if std::io::stdout().is_terminal() {

@@ -1,6 +1,8 @@
 //! Whole-command tests: each runs the real `dustcake` binary.
 
+mod analyze;
 mod common;
 mod decay;
+mod dem;
 mod predict;
 mod tui;

@@ -1,0 +1,152 @@
+#!/usr/bin/env python3
+"""DEM validation (issue 5): runs dustcake's own commands and writes the
+results to data/validation/dem-validation.md. Runs are kept in
+target/validation-runs, so an interrupted validation resumes.
+
+  python3 benches/dem_validation.py [--only noncohesive|cohesive|elliptical]
+
+1. Non-cohesive limit: the LIGGGHTS benchmark scene (Ha = 0, d = 10 um,
+   E = 1e5 V/m, N = 3500, box 20 d) settled by dustcake from gen_init.py's
+   start, against LIGGGHTS's settled bed (both analysed by dustcake analyze,
+   so the core and contact rule are the same) and the bench README's figures.
+2. Cohesive: d in {1, 10, 100} um x E in {1e4, 1e5, 1e6} V/m at the thesis's
+   defaults (N = 3500, box 15 d, Ha = 6.5e-20 J): packing fraction against
+   Eq. 6.8 and coordination against Eq. 6.9 (thesis coefficients).
+3. Non-uniform: an elliptical field (k = 0.4, aspect 2, peak 1e6 V/m, floor
+   5 %): the correlation of local field with local packing fraction and height.
+"""
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+BIN = os.path.join(ROOT, "target", "release", "dustcake")
+RUNS = os.path.join(ROOT, "target", "validation-runs")
+OUT = os.path.join(ROOT, "data", "validation")
+BENCH = os.path.join(ROOT, "target", "dem-bench")
+
+
+def sh(*args):
+    return subprocess.run(args, check=True, capture_output=True, text=True).stdout
+
+
+def run(name, *args):
+    """dem run into RUNS/name unless it is there; returns (run.toml text, wall seconds)."""
+    folder = os.path.join(RUNS, name)
+    if not os.path.isdir(folder):
+        start = time.time()
+        subprocess.run([BIN, "dem", "run", "--quiet", "--out", folder, *args], check=False)
+        print(f"{name}: {time.time() - start:.0f} s", file=sys.stderr)
+    return folder
+
+
+def record(folder):
+    values = {}
+    for line in open(os.path.join(folder, "run.toml")):
+        if line.startswith("["):
+            break
+        if " = " in line:
+            key, value = line.split(" = ", 1)
+            values[key.strip()] = value.strip().strip('"')
+    return values
+
+
+def analyze(*args):
+    return json.loads(sh(BIN, "analyze", *args, "--format", "json"))
+
+
+def eq_6_9(rho):
+    z0, m, n = 2.056, 156.609, 52.802
+    return z0 * (1 + m * rho**4) / (1 + n * rho**4)
+
+
+def predict(d, e):
+    return json.loads(sh(BIN, "predict", "--diameter", d, "--field", e, "--format", "json"))
+
+
+def main():
+    only = sys.argv[2] if len(sys.argv) > 2 and sys.argv[1] == "--only" else None
+    os.makedirs(RUNS, exist_ok=True)
+    os.makedirs(OUT, exist_ok=True)
+    subprocess.run(["cargo", "build", "--release", "--quiet"], cwd=ROOT, check=True)
+    lines = [
+        "# DEM validation",
+        "",
+        f"Made by `python3 benches/dem_validation.py` on {time.strftime('%Y-%m-%d')}, 2 cores, dustcake "
+        + sh(BIN, "--version").split()[-1] + ".",
+        "",
+    ]
+    if only in (None, "noncohesive"):
+        lines += ["## Non-cohesive limit against LIGGGHTS", ""]
+        init = os.path.join(BENCH, "init_n3500.csv")
+        args = ["--preset", os.path.join(ROOT, "presets/bench/liggghts-scene.toml")]
+        if os.path.exists(init):
+            args += ["--initial", init]
+        folder = run("noncohesive-n3500", *args)
+        r = record(folder)
+        mine = analyze(folder)
+        lines += [
+            "| packing | status | steps | packing fraction | coordination |",
+            "|---|---|---|---|---|",
+            f"| dustcake | {r['status']} | {r['steps']} | {mine['packing_fraction']:.4f} | {mine['coordination_number']:.3f} |",
+        ]
+        bed = os.path.join(BENCH, "bed_n3500.csv")
+        if os.path.exists(bed):
+            theirs = analyze("--particles", bed, "--box", "200um,200um")
+            lines.append(
+                f"| LIGGGHTS 3.8.0 bed, analysed by dustcake | settled | - | {theirs['packing_fraction']:.4f} | {theirs['coordination_number']:.3f} |"
+            )
+        lines += ["| LIGGGHTS, bench README | settled | about 148,000 | 0.613 | 5.93 |", ""]
+    if only in (None, "cohesive"):
+        lines += [
+            "## Cohesive grid against Eqs. 6.8 and 6.9 (thesis coefficients)",
+            "",
+            "Eq. 6.9 is evaluated at the measured packing fraction (it relates z to rho).",
+            "",
+            "| d | E [V/m] | status | steps | wall [s] | rho | Eq. 6.8 | error | z | Eq. 6.9 at rho | error |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        for d in ["1um", "10um", "100um"]:
+            for e in ["1e4", "1e5", "1e6"]:
+                folder = run(f"cohesive-d{d}-E{e}", "--diameter", d, "--field", e + "V/m")
+                r = record(folder)
+                try:
+                    mine = analyze(folder)
+                except subprocess.CalledProcessError as error:
+                    lines.append(f"| {d} | {e} | {r['status']} | {r['steps']} | - | analysis failed: {error.stderr.strip()} |")
+                    continue
+                model = predict(d, e + "V/m")
+                rho, z = mine["packing_fraction"], mine["coordination_number"]
+                rho_model, z_model = model["packing_fraction"], eq_6_9(rho)
+                lines.append(
+                    f"| {d} | {e} | {r['status']} | {r['steps']} | {float(r['wall_time_s']):.0f} | {rho:.4f} | {rho_model:.4f} | "
+                    f"{100 * (rho / rho_model - 1):+.1f} % | {z:.3f} | {z_model:.3f} | {100 * (z / z_model - 1):+.1f} % |"
+                )
+        lines.append("")
+    if only in (None, "elliptical"):
+        lines += ["## Non-uniform (elliptical) field", ""]
+        folder = run(
+            "elliptical-d10um-E1e6",
+            "--diameter", "10um", "--field", "1e6V/m", "--field-shape", "elliptical",
+            "--arrangement", "0.4", "--aspect", "2",
+        )
+        r = record(folder)
+        mine = analyze(folder, "--cells", "5")
+        local = mine["local"]
+        lines += [
+            f"Status {r['status']} after {r['steps']} steps. Over 5 x 5 columns of the plate, the correlation of the "
+            f"local field with the local packing fraction is {local['field_packing_correlation']:.3f} and with the "
+            f"local height {local['field_height_correlation']:.3f} (Chapter 4: dense and thin where the field is "
+            "strong, so positive and negative).",
+            "",
+        ]
+    path = os.path.join(OUT, "dem-validation.md" if only is None else f"dem-validation-{only}.md")
+    open(path, "w").write("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,56 @@
+#!/usr/bin/env bash
+# dustcake against LIGGGHTS on the DEM benchmark scene (shared/bench/liggghts),
+# same particles, time step and steps, van der Waals off, 2 threads / 2 ranks.
+#   benches/dem_vs_liggghts.sh [N] [STEPS] [REPEATS]
+# N is 3500 (box 20 d) or 28000 (box 40 d). Phases: `fall` from the random
+# start (gen_init.py), `bed` on LIGGGHTS's settled packing (run.sh settle,
+# done once and kept in target/dem-bench). Runs alternate (A B A B ...) as the
+# bench README asks, and the median ratio is printed; also the cost of van
+# der Waals (Ha = 6.5e-20 J) in dustcake on the same bed.
+# Needs: Debian's liggghts and openmpi-bin (run.sh setup), python3 with numpy.
+set -euo pipefail
+HERE=$(cd "$(dirname "$0")/.." && pwd)
+BENCH=${BENCH:-$HERE/../shared/bench/liggghts}
+N=${1:-3500}; STEPS=${2:-20000}; REPEATS=${3:-2}
+L=$([ "$N" = 28000 ] && echo 40 || echo 20)
+export OUT=$HERE/target/dem-bench N STEPS
+mkdir -p "$OUT"
+command -v liggghts >/dev/null || bash "$BENCH/run.sh" setup
+python3 -c "import numpy" 2>/dev/null || pip install -q numpy
+cargo build --release --quiet --manifest-path "$HERE/Cargo.toml"
+DUSTCAKE=$HERE/target/release/dustcake
+
+# LIGGGHTS data file (id type diameter density x y z; z normal to the wall)
+# to dustcake particles (x, y normal to the plate, z).
+to_csv() {
+  awk 'BEGIN {print "x,y,z,radius"} /^Atoms/ {atoms=1; next} atoms && NF >= 7 {printf "%s,%s,%s,%.10e\n", $5, $7, $6, $3/2}' "$1" > "$2"
+}
+[ -f "$OUT/init_n$N.data" ] || (cd "$OUT" && python3 "$BENCH/gen_init.py" "$N" "$L" 1 "init_n$N" >/dev/null)
+to_csv "$OUT/init_n$N.data" "$OUT/init_n$N.csv"
+if [ ! -f "$OUT/bed_n$N.data" ]; then
+  echo "settling the bed in LIGGGHTS once (N=$N)..." >&2
+  bash "$BENCH/run.sh" settle 2 >/dev/null
+fi
+to_csv "$OUT/bed_n$N.data" "$OUT/bed_n$N.csv"
+
+dustcake_rate() { # phase hamaker
+  local initial=$OUT/$1_n$N.csv; [ "$1" = fall ] && initial=$OUT/init_n$N.csv
+  local dir; dir=$(mktemp -d "$OUT/run.XXXX"); rmdir "$dir"
+  "$DUSTCAKE" dem run --preset "$HERE/presets/bench/liggghts-scene.toml" --particles "$N" --box-side "$L" \
+    --initial "$initial" --hamaker "$2" --steps "$STEPS" --threads 2 --quiet --out "$dir" >/dev/null || true
+  awk -F' = ' '/^particle_steps_per_second/ {print $2}' "$dir/run.toml"; rm -rf "$dir"
+}
+liggghts_rate() { bash "$BENCH/run.sh" "$1" 2 | awk '{print $1}'; }
+
+for phase in fall bed; do
+  ratios=()
+  for r in $(seq "$REPEATS"); do
+    d=$(dustcake_rate "$phase" 0); l=$(liggghts_rate "$phase")
+    ratios+=("$(awk -v d="$d" -v l="$l" 'BEGIN {print d / l}')")
+    printf "%-4s N=%-5s repeat %s: dustcake %.3e, LIGGGHTS %.3e particle-steps/s\n" "$phase" "$N" "$r" "$d" "$l"
+  done
+  median=$(printf "%s\n" "${ratios[@]}" | sort -g | awk '{a[NR]=$1} END {print (NR % 2) ? a[(NR+1)/2] : (a[NR/2] + a[NR/2+1]) / 2}')
+  echo "$phase N=$N: median dustcake/LIGGGHTS = $median (goal >= 2)"
+done
+vdw=$(dustcake_rate bed 6.5e-20); novdw=$(dustcake_rate bed 0)
+echo "bed N=$N in dustcake: van der Waals on $vdw, off $novdw particle-steps/s (cost $(awk -v a="$vdw" -v b="$novdw" 'BEGIN {printf "%.0f", 100 * (b / a - 1)}') %)"

@@ -1,0 +1,300 @@
+//! `dustcake analyze RUN | --particles FILE --box LX,LZ`: the structure of a
+//! packing (core packing fraction, coordination, contact diameters).
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use clap::{Args, ValueEnum};
+use serde_json::json;
+
+use super::Outcome;
+use crate::analysis::{Options, Packing};
+use crate::units::{self, LENGTH_DISPLAY, Pretty};
+
+/// Output formats of `analyze`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum AnalyzeFormat {
+    /// Lines with units.
+    Table,
+    /// One JSON object.
+    Json,
+}
+
+/// Which axis of a dump is normal to the plate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Normal {
+    /// y, dustcake's convention.
+    Y,
+    /// z, LAMMPS/LIGGGHTS's.
+    Z,
+}
+
+/// Arguments of `dustcake analyze`.
+#[derive(Debug, Clone, Args)]
+pub struct AnalyzeArgs {
+    /// A run folder written by `dustcake dem run`.
+    #[arg(conflicts_with = "particles")]
+    pub run: Option<PathBuf>,
+    /// A particle file: CSV with header x,y,z,radius (metres), or a LAMMPS/LIGGGHTS `dump custom` with x y z radius.
+    #[arg(long, value_name = "FILE", requires = "box_sides")]
+    pub particles: Option<PathBuf>,
+    /// Periodic sides of a particle file, e.g. 2e-4,2e-4 (metres) or 200um,200um.
+    #[arg(long = "box", value_name = "LX,LZ")]
+    pub box_sides: Option<String>,
+    /// The axis normal to the plate in the particle file.
+    #[arg(long, value_enum, default_value_t = Normal::Y)]
+    pub normal: Normal,
+    /// Real Young's modulus for the contact-diameter correction (2.51); needs a simulated modulus.
+    #[arg(long, default_value_t = 6e10)]
+    pub youngs_real: f64,
+    /// Simulated Young's modulus of a particle file (a run folder records its own).
+    #[arg(long)]
+    pub youngs_simulated: Option<f64>,
+    /// Exponent of the modulus correction: 0.2 (impact, default) or 1/3 (static Hertz).
+    #[arg(long, default_value_t = 0.2)]
+    pub exponent: f64,
+    /// Columns per side of the local maps (a run under a non-uniform field).
+    #[arg(long, default_value_t = 5)]
+    pub cells: usize,
+    /// Output format.
+    #[arg(long, value_enum, default_value_t = AnalyzeFormat::Table)]
+    pub format: AnalyzeFormat,
+}
+
+/// Local maps against the run's field: per column the field at its centre,
+/// height and packing fraction, and their correlations.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct LocalAnalysis {
+    /// Columns per side.
+    pub cells: usize,
+    /// Field at each column centre [V/m].
+    pub field_v_per_m: Vec<f64>,
+    /// Column heights [m].
+    pub height_m: Vec<f64>,
+    /// Column packing fractions.
+    pub packing_fraction: Vec<f64>,
+    /// Pearson correlation of field and packing fraction.
+    pub field_packing_correlation: f64,
+    /// Pearson correlation of field and height.
+    pub field_height_correlation: f64,
+}
+
+fn local_analysis(packing: &Packing, scene: &crate::dem::DemScene, cells: usize) -> LocalAnalysis {
+    let d = packing.median_diameter();
+    let maps = packing.local_maps(cells, &Options::for_diameter(d));
+    let field: Vec<f64> = (0..cells * cells)
+        .map(|c| {
+            let (ix, iz) = (c % cells, c / cells);
+            let x = (ix as f64 + 0.5) / cells as f64 * packing.box_x_m;
+            let z = (iz as f64 + 0.5) / cells as f64 * packing.box_z_m;
+            crate::dem::local_field(&scene.field, packing.box_x_m, packing.box_z_m, x, z)
+        })
+        .collect();
+    LocalAnalysis {
+        cells,
+        field_packing_correlation: crate::analysis::correlation(&field, &maps.packing_fraction),
+        field_height_correlation: crate::analysis::correlation(&field, &maps.height_m),
+        field_v_per_m: field,
+        height_m: maps.height_m,
+        packing_fraction: maps.packing_fraction,
+    }
+}
+
+fn parse_box(text: &str) -> anyhow::Result<(f64, f64)> {
+    let parts: Vec<&str> = text.split(',').collect();
+    if parts.len() != 2 {
+        bail!("--box '{text}' must be two lengths, LX,LZ");
+    }
+    Ok((
+        units::parse_positive(parts[0], units::LENGTH)?,
+        units::parse_positive(parts[1], units::LENGTH)?,
+    ))
+}
+
+/// Reads a CSV (`x,y,z,radius` by header) or a LAMMPS/LIGGGHTS dump (last
+/// snapshot, columns by its `ITEM: ATOMS` line), with the plate normal `normal`.
+pub fn read_packing_file(path: &Path, normal: Normal) -> anyhow::Result<(Vec<[f64; 3]>, Vec<f64>)> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read particles '{}'", path.display()))?;
+    let (mut positions, radii) = if text.starts_with("ITEM:") {
+        read_dump(&text, path)?
+    } else {
+        super::dem::read_particles(path)?
+    };
+    if normal == Normal::Z {
+        for p in &mut positions {
+            p.swap(1, 2);
+        }
+    }
+    Ok((positions, radii))
+}
+
+fn read_dump(text: &str, path: &Path) -> anyhow::Result<(Vec<[f64; 3]>, Vec<f64>)> {
+    let lines: Vec<&str> = text.lines().collect();
+    let start = lines
+        .iter()
+        .rposition(|l| l.starts_with("ITEM: ATOMS"))
+        .with_context(|| format!("'{}' has no 'ITEM: ATOMS' line", path.display()))?;
+    let names: Vec<&str> = lines[start].split_whitespace().skip(2).collect();
+    let column = |name: &str| {
+        names
+            .iter()
+            .position(|n| *n == name)
+            .with_context(|| format!("the dump '{}' has no column '{name}'", path.display()))
+    };
+    let columns = [column("x")?, column("y")?, column("z")?, column("radius")?];
+    let mut positions = Vec::new();
+    let mut radii = Vec::new();
+    for (offset, line) in lines[start + 1..].iter().enumerate() {
+        if line.starts_with("ITEM:") {
+            break;
+        }
+        let fields: Vec<&str> = line.split_whitespace().collect();
+        let mut values = [0.0; 4];
+        for (value, &c) in values.iter_mut().zip(&columns) {
+            *value = fields.get(c).and_then(|f| f.parse::<f64>().ok()).with_context(|| {
+                format!(
+                    "line {} of '{}' is not a row of numbers",
+                    start + offset + 2,
+                    path.display()
+                )
+            })?;
+        }
+        positions.push([values[0], values[1], values[2]]);
+        radii.push(values[3]);
+    }
+    Ok((positions, radii))
+}
+
+/// Loads the packing, the simulated modulus (if known) and the run's scene.
+pub fn load(args: &AnalyzeArgs) -> anyhow::Result<(Packing, Option<f64>, Option<crate::dem::DemScene>)> {
+    if let Some(run) = &args.run {
+        let record: toml::Value = toml::from_str(
+            &std::fs::read_to_string(run.join("run.toml"))
+                .with_context(|| format!("'{}' is not a run folder (no run.toml)", run.display()))?,
+        )
+        .with_context(|| format!("'{}' has a damaged run.toml", run.display()))?;
+        let number = |key: &str| {
+            record
+                .get(key)
+                .and_then(toml::Value::as_float)
+                .with_context(|| format!("run.toml in '{}' has no {key}", run.display()))
+        };
+        let (positions, radii) = super::dem::read_particles(&run.join("particles.csv"))?;
+        let packing = Packing {
+            positions,
+            radii,
+            box_x_m: number("box_x_m")?,
+            box_z_m: number("box_z_m")?,
+        };
+        let scene = record
+            .get("scene")
+            .cloned()
+            .and_then(|v| v.try_into::<crate::dem::DemScene>().ok());
+        return Ok((packing, Some(number("youngs_modulus_sim_pa")?), scene));
+    }
+    let Some(file) = &args.particles else {
+        bail!("give a run folder or --particles FILE with --box LX,LZ");
+    };
+    let (box_x_m, box_z_m) = parse_box(args.box_sides.as_deref().unwrap_or(""))?;
+    let (positions, radii) = read_packing_file(file, args.normal)?;
+    let packing = Packing {
+        positions,
+        radii,
+        box_x_m,
+        box_z_m,
+    };
+    Ok((packing, args.youngs_simulated, None))
+}
+
+/// Runs `analyze`.
+pub fn run(args: &AnalyzeArgs, out: &mut impl Write) -> anyhow::Result<Outcome> {
+    let (packing, youngs_simulated, scene) = load(args)?;
+    packing.validate()?;
+    let d = packing.median_diameter();
+    let structure = packing.structure(&Options::for_diameter(d))?;
+    let moduli = youngs_simulated.map(|sim| (sim, args.youngs_real));
+    let diameters = packing.contact_diameters(moduli, args.exponent);
+    let mean_dc = if diameters.is_empty() {
+        f64::NAN
+    } else {
+        diameters.iter().sum::<f64>() / diameters.len() as f64
+    };
+    let local = scene
+        .filter(|s| s.field.shape != crate::dem::FieldShape::Uniform)
+        .map(|s| local_analysis(&packing, &s, args.cells));
+    match args.format {
+        AnalyzeFormat::Json => {
+            let value = json!({
+                "local": local,
+                "particles": structure.particles,
+                "median_diameter_m": d,
+                "height_m": structure.height_m,
+                "core_m": structure.core_m,
+                "packing_fraction": structure.packing_fraction,
+                "coordination_number": structure.coordination_number,
+                "coordination_counts": structure.coordination_counts,
+                "contacts": structure.contacts,
+                "contact_diameter_mean_m": mean_dc,
+                "contact_diameter_corrected": moduli.is_some(),
+            });
+            serde_json::to_writer_pretty(&mut *out, &value)?;
+            writeln!(out)?;
+        }
+        AnalyzeFormat::Table => {
+            writeln!(out, "particles            {}", structure.particles)?;
+            writeln!(out, "median diameter      {}", Pretty(d, LENGTH_DISPLAY))?;
+            writeln!(
+                out,
+                "packing height       {}",
+                Pretty(structure.height_m, LENGTH_DISPLAY)
+            )?;
+            writeln!(
+                out,
+                "core                 {} to {} above the plate (2 d left out at the plate and below the top)",
+                Pretty(structure.core_m[0], LENGTH_DISPLAY),
+                Pretty(structure.core_m[1], LENGTH_DISPLAY)
+            )?;
+            writeln!(out, "packing fraction     {:.4}", structure.packing_fraction)?;
+            writeln!(
+                out,
+                "coordination number  {:.3} (centre distance < 1.01 (Ri + Rj), core particles)",
+                structure.coordination_number
+            )?;
+            writeln!(out, "coordination counts  {:?}", structure.coordination_counts)?;
+            writeln!(
+                out,
+                "contact diameter     {} mean over {} overlapping contacts{}",
+                Pretty(mean_dc, LENGTH_DISPLAY),
+                diameters.len(),
+                if moduli.is_some() {
+                    " (corrected to the real modulus, 2.51)"
+                } else {
+                    " (uncorrected)"
+                }
+            )?;
+            if let Some(local) = &local {
+                writeln!(
+                    out,
+                    "local maps           {0}x{0} columns: correlation of local field with packing fraction {1:.3}, with height {2:.3}",
+                    local.cells, local.field_packing_correlation, local.field_height_correlation
+                )?;
+                for (c, ((e, h), rho)) in local
+                    .field_v_per_m
+                    .iter()
+                    .zip(&local.height_m)
+                    .zip(&local.packing_fraction)
+                    .enumerate()
+                {
+                    writeln!(
+                        out,
+                        "  column {c:>2}: E = {:.3e} V/m, height {}, packing fraction {rho:.4}",
+                        e,
+                        Pretty(*h, LENGTH_DISPLAY)
+                    )?;
+                }
+            }
+        }
+    }
+    Ok(Outcome::Complete)
+}

@@ -1,0 +1,112 @@
+//! `dustcake analyze` through the real binary. The reference is a simple
+//! cubic lattice: packing fraction pi/6 and coordination 6, exactly.
+
+use crate::common::dustcake_in;
+use serde_json::Value;
+
+fn lattice_csv(layers: usize, side: usize, d: f64) -> String {
+    let mut text = String::from("x,y,z,radius,id\n");
+    for iy in 0..layers {
+        for ix in 0..side {
+            for iz in 0..side {
+                let p = [(ix as f64 + 0.5) * d, (iy as f64 + 0.5) * d, (iz as f64 + 0.5) * d];
+                text.push_str(&format!("{:e},{:e},{:e},{:e},7\n", p[0], p[1], p[2], 0.5 * d));
+            }
+        }
+    }
+    text
+}
+
+#[test]
+fn a_lattice_file_gives_pi_over_six_and_six() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("sc.csv"), lattice_csv(10, 5, 1e-5)).unwrap();
+    let out = dustcake_in(
+        Some(dir.path()),
+        &[
+            "analyze",
+            "--particles",
+            "sc.csv",
+            "--box",
+            "50um,50um",
+            "--format",
+            "json",
+        ],
+    )
+    .ok();
+    let json: Value = serde_json::from_str(&out).unwrap();
+    assert!((json["packing_fraction"].as_f64().unwrap() - std::f64::consts::PI / 6.0).abs() < 1e-9);
+    assert!((json["coordination_number"].as_f64().unwrap() - 6.0).abs() < 1e-12);
+    // The same lattice as a LIGGGHTS dump with z normal to the wall.
+    let mut dump = String::from(
+        "ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n250\nITEM: BOX BOUNDS pp pp ff\n0 5e-5\n0 5e-5\n0 1e-4\nITEM: ATOMS id type radius x y z\n",
+    );
+    for (k, line) in lattice_csv(10, 5, 1e-5).lines().skip(1).enumerate() {
+        let v: Vec<&str> = line.split(',').collect();
+        dump.push_str(&format!("{} 1 {} {} {} {}\n", k + 1, v[3], v[0], v[2], v[1]));
+    }
+    std::fs::write(dir.path().join("sc.dump"), dump).unwrap();
+    let out = dustcake_in(
+        Some(dir.path()),
+        &[
+            "analyze",
+            "--particles",
+            "sc.dump",
+            "--box",
+            "50um,50um",
+            "--normal",
+            "z",
+            "--format",
+            "json",
+        ],
+    )
+    .ok();
+    let json: Value = serde_json::from_str(&out).unwrap();
+    assert!((json["packing_fraction"].as_f64().unwrap() - std::f64::consts::PI / 6.0).abs() < 1e-9);
+}
+
+#[test]
+fn a_run_folder_is_analysed_with_its_box_and_modulus() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::create_dir(dir.path().join("run")).unwrap();
+    std::fs::write(dir.path().join("run/particles.csv"), lattice_csv(10, 5, 1e-5)).unwrap();
+    std::fs::write(
+        dir.path().join("run/run.toml"),
+        "box_x_m = 5e-5\nbox_z_m = 5e-5\nyoungs_modulus_sim_pa = 1e7\n",
+    )
+    .unwrap();
+    let out = dustcake_in(Some(dir.path()), &["analyze", "run"]).ok();
+    assert!(
+        out.contains("packing fraction     0.5236") && out.contains("coordination number  6.000"),
+        "{out}"
+    );
+    assert!(out.contains("corrected to the real modulus"), "{out}");
+}
+
+#[test]
+fn bad_particle_files_are_refused_with_the_line() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("noheader.csv"), "1,2,3,4\n").unwrap();
+    std::fs::write(
+        dir.path().join("text.csv"),
+        "x,y,z,radius\n1e-5,1e-5,1e-5,5e-6\n1e-5,x,1e-5,5e-6\n",
+    )
+    .unwrap();
+    std::fs::write(dir.path().join("negative.csv"), "x,y,z,radius\n1e-5,1e-5,1e-5,-5e-6\n").unwrap();
+    std::fs::write(dir.path().join("outside.csv"), "x,y,z,radius\n1e-3,1e-5,1e-5,5e-6\n").unwrap();
+    let cases: &[(&str, &str)] = &[
+        ("missing.csv", "cannot read particles 'missing.csv'"),
+        ("noheader.csv", "has no column 'x'"),
+        ("text.csv", "line 3 of 'text.csv'"),
+        ("negative.csv", "line 2 of 'negative.csv' has a radius of -0.000005 m"),
+        ("outside.csv", "particle 0 at (0.001"),
+    ];
+    for (file, needle) in cases {
+        dustcake_in(
+            Some(dir.path()),
+            &["analyze", "--particles", file, "--box", "50um,50um"],
+        )
+        .bad_input(needle);
+    }
+    dustcake_in(Some(dir.path()), &["analyze", "--particles", "x.csv"]).bad_input("--box");
+}

@@ -1,0 +1,177 @@
+//! `dustcake dem run` through the real binary: the run folder, its files,
+//! cancellation and refusals.
+
+use crate::common::{dustcake_in, rel};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+fn read(path: &std::path::Path) -> String {
+    std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+#[test]
+fn a_fixed_step_run_writes_the_documented_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dustcake_in(
+        Some(dir.path()),
+        &[
+            "dem",
+            "run",
+            "--particles",
+            "80",
+            "--field",
+            "1e6V/m",
+            "--steps",
+            "300",
+            "--threads",
+            "2",
+            "--quiet",
+            "--out",
+            "run",
+        ],
+    )
+    .ok();
+    assert!(out.contains("steps-done") && out.contains("particle-steps/s"), "{out}");
+    let run = dir.path().join("run");
+    let record: toml::Value = toml::from_str(&read(&run.join("run.toml"))).unwrap();
+    assert_eq!(record["status"].as_str(), Some("steps-done"));
+    assert_eq!(record["steps"].as_integer(), Some(300));
+    assert_eq!(record["seed"].as_integer(), Some(1));
+    assert!(record["particle_steps_per_second"].as_float().unwrap() > 0.0);
+    // Box side 15 d = 150 um by default.
+    assert!(rel(record["box_x_m"].as_float().unwrap(), 1.5e-4) < 1e-12);
+    assert!(rel(record["box_z_m"].as_float().unwrap(), 1.5e-4) < 1e-12);
+    assert!(record["code_version"].as_str().is_some() && record["wall_time_s"].as_float().is_some());
+    assert_eq!(record["scene"]["particles"].as_integer(), Some(80));
+    let particles = read(&run.join("particles.csv"));
+    assert_eq!(particles.lines().next(), Some("id,x,y,z,radius,vx,vy,vz"));
+    assert_eq!(particles.lines().count(), 81);
+    assert_eq!(
+        read(&run.join("contacts.csv")).lines().next(),
+        Some("i,j,overlap_m,normal_force_n,tangential_force_n")
+    );
+    assert!(read(&run.join("history.csv")).starts_with("time_s,kinetic_energy_j,max_speed_m_per_s,deposited"));
+    let leftovers: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(leftovers.len(), 1, "nothing but the run folder: {leftovers:?}");
+}
+
+#[test]
+fn the_same_seed_reruns_bit_identically_and_the_initial_file_is_used() {
+    let dir = tempfile::tempdir().unwrap();
+    for name in ["a", "b"] {
+        dustcake_in(
+            Some(dir.path()),
+            &[
+                "dem",
+                "run",
+                "--particles",
+                "60",
+                "--steps",
+                "200",
+                "--quiet",
+                "--out",
+                name,
+            ],
+        )
+        .ok();
+    }
+    assert_eq!(
+        read(&dir.path().join("a/particles.csv")),
+        read(&dir.path().join("b/particles.csv"))
+    );
+    // Two particles from a file, at rest: exactly them.
+    std::fs::write(
+        dir.path().join("two.csv"),
+        "x,y,z,radius,extra\n5e-5,2e-5,5e-5,5e-6,1\n1e-4,4e-5,1e-4,5e-6,2\n",
+    )
+    .unwrap();
+    dustcake_in(
+        Some(dir.path()),
+        &[
+            "dem",
+            "run",
+            "--initial",
+            "two.csv",
+            "--steps",
+            "10",
+            "--quiet",
+            "--out",
+            "c",
+        ],
+    )
+    .ok();
+    assert_eq!(read(&dir.path().join("c/particles.csv")).lines().count(), 3);
+}
+
+#[test]
+fn ctrl_c_cancels_and_leaves_a_whole_folder_marked_cancelled() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_dustcake"))
+        .args(["dem", "run", "--particles", "2000", "--quiet", "--out", "run"])
+        .current_dir(dir.path())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    let start = Instant::now();
+    let status = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status;
+        }
+        assert!(start.elapsed() < Duration::from_secs(60), "did not stop after Ctrl-C");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert_eq!(status.code(), Some(1), "a cancelled run is not a success");
+    let record: toml::Value = toml::from_str(&read(&dir.path().join("run/run.toml"))).unwrap();
+    assert_eq!(record["status"].as_str(), Some("cancelled"));
+    assert_eq!(read(&dir.path().join("run/particles.csv")).lines().count(), 2001);
+    let names: Vec<String> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .collect();
+    assert_eq!(names, vec!["run".to_string()], "no partial folder left");
+}
+
+#[test]
+fn bad_dem_inputs_are_refused_with_one_sentence() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::create_dir(dir.path().join("taken")).unwrap();
+    std::fs::write(dir.path().join("bad.csv"), "x,y,z,radius\n1e-5,1e-5,1e-5,abc\n").unwrap();
+    std::fs::write(dir.path().join("scene.toml"), "particles = 10\ncolour = 3\n").unwrap();
+    let cases: &[(&[&str], &str)] = &[
+        (&["dem", "run", "--particles", "0", "--out", "x"], "particles is 0"),
+        (&["dem", "run", "--diameter", "-1um", "--out", "x"], "'-1um'"),
+        (
+            &["dem", "run", "--time-step-fraction", "2", "--out", "x"],
+            "run.time_step_fraction is 2",
+        ),
+        (&["dem", "run", "--out", "taken"], "exists already"),
+        (
+            &["dem", "run", "--initial", "bad.csv", "--out", "x"],
+            "line 2 of 'bad.csv'",
+        ),
+        (
+            &["dem", "run", "--preset", "scene.toml", "--out", "x"],
+            "unknown field `colour`",
+        ),
+        (
+            &["dem", "run", "--preset", "missing.toml", "--out", "x"],
+            "cannot read DEM scene 'missing.toml'",
+        ),
+    ];
+    for (args, needle) in cases {
+        let stderr = dustcake_in(Some(dir.path()), args).bad_input(needle);
+        let lines = stderr
+            .lines()
+            .filter(|l| !l.trim().is_empty() && !l.contains("try '--help'"))
+            .count();
+        assert_eq!(lines, 1, "{args:?}: {stderr}");
+    }
+    assert!(!dir.path().join("x").exists());
+}
