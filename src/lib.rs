@@ -13,6 +13,7 @@ pub mod cli;
 pub mod dem;
 pub mod deposit;
 pub mod model;
+pub mod network;
 pub mod plot;
 pub mod tui;
 pub mod units;

@@ -1,0 +1,283 @@
+//! Nodal-analysis tests against closed forms: the simple cubic lattice
+//! (`sigma_m d_c / s`, Eq. 2.54), series and parallel circuits by hand, and
+//! the independent reference solutions of shared/bench/network.
+
+use super::*;
+use crate::analysis::Packing;
+
+const OPTIONS: SolveOptions = SolveOptions {
+    tolerance: 1e-13,
+    max_iterations: 2_000_000,
+    check_every: 10,
+};
+
+/// A simple cubic lattice of spheres of radius R at spacing s < 2R (so each
+/// contact overlaps by 2R - s), `layers` high, periodic sideways, the bottom
+/// layer touching the plate.
+fn cubic(layers: usize, side: usize, radius: f64, spacing: f64) -> Packing {
+    let mut positions = Vec::new();
+    for iy in 0..layers {
+        for ix in 0..side {
+            for iz in 0..side {
+                positions.push([
+                    (ix as f64 + 0.5) * spacing,
+                    radius + iy as f64 * spacing,
+                    (iz as f64 + 0.5) * spacing,
+                ]);
+            }
+        }
+    }
+    let n = positions.len();
+    Packing {
+        positions,
+        radii: vec![radius; n],
+        box_x_m: side as f64 * spacing,
+        box_z_m: side as f64 * spacing,
+    }
+}
+
+#[test]
+fn simple_cubic_lattice_gives_sigma_m_dc_over_s_for_every_solver() {
+    let (radius, spacing, sigma_m) = (5e-6, 9.99e-6, 1e-7);
+    let packing = cubic(11, 6, radius, spacing);
+    let built = Network::from_packing(&packing, Conductance::Contact { sigma_m }, 1.0).unwrap();
+    // The top layer lies above the 90 % plane and is left out; layer 9 is the top electrode.
+    assert_eq!(built.above_top, 36);
+    assert!((built.network.conducting_depth_m - 9.0 * spacing).abs() < 1e-15);
+    let overlap = 2.0 * radius - spacing;
+    let dc = 2.0 * (0.5 * radius * overlap).sqrt();
+    let expected = sigma_m * dc / spacing;
+    for solver in Solver::ALL {
+        let solution = solve(&built.network, solver, &OPTIONS).unwrap();
+        assert!(
+            (solution.sigma_eff / expected - 1.0).abs() < 1e-10,
+            "{}: {:e} vs {expected:e}",
+            solver.name(),
+            solution.sigma_eff
+        );
+        assert!(solution.converged);
+        assert_eq!(solution.removed_floating, 36, "the layer above the plane");
+    }
+}
+
+fn hand_network(edges: Vec<(u32, u32, f64)>, nodes: usize, bottom: Vec<u32>, top: Vec<u32>) -> Network {
+    Network {
+        nodes,
+        edges,
+        bottom,
+        top,
+        conducting_depth_m: 2.0,
+        area_m2: 4.0,
+        delta_v: 3.0,
+    }
+}
+
+#[test]
+fn series_and_parallel_circuits_by_hand() {
+    // Series: bottom 0 - node 1 - top 2 with g1 = 2, g2 = 6: I = dV g1 g2 / (g1 + g2) = 3 * 1.5 = 4.5 A;
+    // sigma = I H / (S dV) = 4.5 * 2 / (4 * 3) = 0.75.
+    let series = hand_network(vec![(0, 1, 2.0), (1, 2, 6.0)], 3, vec![0], vec![2]);
+    // Parallel: two such branches (2 and 6, and 1 and 1): I = 3 (1.5 + 0.5) = 6 A, sigma = 1.
+    let parallel = hand_network(
+        vec![(0, 1, 2.0), (1, 2, 6.0), (0, 3, 1.0), (3, 2, 1.0)],
+        4,
+        vec![0],
+        vec![2],
+    );
+    for solver in Solver::ALL {
+        let s = solve(&series, solver, &OPTIONS).unwrap();
+        assert!(
+            (s.current_a - 4.5).abs() < 1e-10 && (s.sigma_eff - 0.75).abs() < 1e-10,
+            "{}",
+            solver.name()
+        );
+        // The divider's midpoint: (g1 * 0 + g2 * 3 V) / (g1 + g2) = 18 / 8 V.
+        assert!((s.potentials[1] - 2.25).abs() < 1e-10, "the divider's midpoint");
+        let p = solve(&parallel, solver, &OPTIONS).unwrap();
+        assert!((p.sigma_eff - 1.0).abs() < 1e-10, "{}: {}", solver.name(), p.sigma_eff);
+    }
+}
+
+#[test]
+fn floating_clusters_and_dangling_chains_are_removed_and_counted() {
+    // Backbone 0 (bottom) - 1 - 2 (top); floating pair 3-4; node 5 joined to
+    // the bottom only; dangling chain 1 - 6 - 7; node 8 alone.
+    let network = hand_network(
+        vec![
+            (0, 1, 1.0),
+            (1, 2, 1.0),
+            (3, 4, 1.0),
+            (0, 5, 1.0),
+            (1, 6, 1.0),
+            (6, 7, 1.0),
+        ],
+        9,
+        vec![0],
+        vec![2],
+    );
+    let pruning = prune(&network);
+    assert_eq!(pruning.floating, 3, "3, 4 and 8");
+    // 5 hangs off the bottom electrode alone: joined to both through the
+    // electrode bus, but a dangling tree, as are 7 then 6.
+    assert_eq!(pruning.dangling, 3, "5, 7 and 6");
+    assert_eq!(
+        pruning.kept,
+        vec![true, true, true, false, false, false, false, false, false]
+    );
+    let s = solve(&network, Solver::Direct, &OPTIONS).unwrap();
+    // Two unit conductances in series: I = 3 / 2, sigma = 1.5 * 2 / 12 = 0.25.
+    assert!((s.sigma_eff - 0.25).abs() < 1e-12);
+    assert!(s.potentials[3].is_nan() && s.potentials[7].is_nan());
+}
+
+#[test]
+fn no_path_gives_zero_with_its_reason() {
+    let network = hand_network(vec![(0, 1, 1.0), (2, 3, 1.0)], 4, vec![0], vec![3]);
+    for solver in Solver::ALL {
+        let s = solve(&network, solver, &OPTIONS).unwrap();
+        assert_eq!(s.sigma_eff.to_bits(), 0.0f64.to_bits());
+        assert!(s.no_path.as_deref().unwrap_or("").contains("no chain of contacts"));
+    }
+}
+
+#[test]
+fn bad_conductances_and_nodes_are_errors() {
+    for g in [0.0, -1.0, f64::NAN] {
+        let network = hand_network(vec![(0, 1, g)], 2, vec![0], vec![1]);
+        assert!(matches!(
+            solve(&network, Solver::Direct, &OPTIONS),
+            Err(NetworkError::BadConductance { .. })
+        ));
+    }
+    let network = hand_network(vec![(0, 7, 1.0)], 2, vec![0], vec![1]);
+    assert!(matches!(
+        solve(&network, Solver::Direct, &OPTIONS),
+        Err(NetworkError::BadNode { node: 7, .. })
+    ));
+}
+
+/// A random lattice network like shared/bench/network's: nodes on an
+/// n x n x n grid, each lattice bond present with probability 0.8,
+/// log-normal conductances, periodic sideways, bottom and top layers fixed.
+fn random_network(n: usize, seed: u64) -> Network {
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let index = |x: usize, y: usize, z: usize| ((y * n + z) * n + x) as u32;
+    let mut edges = Vec::new();
+    for y in 0..n {
+        for z in 0..n {
+            for x in 0..n {
+                let mut bonds = vec![index((x + 1) % n, y, z), index(x, y, (z + 1) % n)];
+                if y + 1 < n {
+                    bonds.push(index(x, y + 1, z));
+                }
+                for other in bonds {
+                    if rng.random::<f64>() < 0.8 {
+                        let g = (rng.random::<f64>() * 5.5 - 2.75).exp();
+                        edges.push((index(x, y, z), other, g));
+                    }
+                }
+            }
+        }
+    }
+    Network {
+        nodes: n * n * n,
+        edges,
+        bottom: (0..n * n).map(|k| k as u32).collect(),
+        top: ((n - 1) * n * n..n * n * n).map(|k| k as u32).collect(),
+        conducting_depth_m: (n - 1) as f64,
+        area_m2: (n * n) as f64,
+        delta_v: 1.0,
+    }
+}
+
+#[test]
+fn the_three_solvers_agree_on_a_random_network() {
+    let network = random_network(14, 3);
+    let direct = solve(&network, Solver::Direct, &OPTIONS).unwrap();
+    for solver in [Solver::GaussSeidel, Solver::ConjugateGradient] {
+        let s = solve(&network, solver, &OPTIONS).unwrap();
+        assert!(
+            (s.sigma_eff / direct.sigma_eff - 1.0).abs() < 1e-8,
+            "{}: {} vs {}",
+            solver.name(),
+            s.sigma_eff,
+            direct.sigma_eff
+        );
+        assert!(s.converged && s.iterations > 1);
+    }
+    assert!(
+        !solve(&network, Solver::GaussSeidel, &OPTIONS)
+            .unwrap()
+            .history
+            .is_empty()
+    );
+}
+
+#[test]
+fn a_solver_short_of_its_tolerance_says_so() {
+    let network = random_network(10, 1);
+    let capped = SolveOptions {
+        max_iterations: 5,
+        ..OPTIONS
+    };
+    for solver in [Solver::GaussSeidel, Solver::ConjugateGradient] {
+        let s = solve(&network, solver, &capped).unwrap();
+        assert!(!s.converged && s.residual > OPTIONS.tolerance, "{}", solver.name());
+        assert_eq!(s.iterations, 5);
+    }
+}
+
+#[test]
+fn backbone_and_rank_correlation() {
+    // In the dangling example, only the two backbone contacts carry current.
+    let network = hand_network(
+        vec![(0, 1, 1.0), (1, 2, 1.0), (1, 6, 1.0), (6, 7, 1.0)],
+        8,
+        vec![0],
+        vec![2],
+    );
+    let s = solve(&network, Solver::Direct, &OPTIONS).unwrap();
+    let b = backbone(&network, &s, 0.01);
+    assert!((b.contact_fraction - 0.5).abs() < 1e-12);
+    assert!((b.particle_fraction - 3.0 / 8.0).abs() < 1e-12);
+    assert!((rank_correlation(&[1.0, 5.0, 2.0, 9.0], &[10.0, 50.0, 20.0, 90.0]) - 1.0).abs() < 1e-12);
+    assert!((rank_correlation(&[1.0, 2.0, 3.0], &[3.0, 2.0, 1.0]) + 1.0).abs() < 1e-12);
+}
+
+fn bench_network(name: &str) -> Option<(Network, Reference)> {
+    use std::io::Read;
+    let folder = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/bench/network")
+        .join(name);
+    let meta = std::fs::read_to_string(folder.join("meta.toml")).ok()?;
+    let electrodes = std::fs::read_to_string(folder.join("electrodes.csv")).ok()?;
+    let mut edges = String::new();
+    flate2::read::GzDecoder::new(std::fs::File::open(folder.join("edges.csv.gz")).ok()?)
+        .read_to_string(&mut edges)
+        .ok()?;
+    Some(Network::from_bench_text(&meta, &electrodes, &edges).expect("the bench network parses"))
+}
+
+#[test]
+fn bench_networks_match_the_independent_direct_solver() {
+    for name in ["dense-1e5", "loose-1e5"] {
+        let (network, reference) = bench_network(name).expect("shared/bench/network beside the repository");
+        let expected = reference.sigma_eff_s_per_m.unwrap();
+        let cg_options = SolveOptions {
+            tolerance: 1e-12,
+            max_iterations: 100_000,
+            check_every: 10,
+        };
+        for (solver, options) in [(Solver::Direct, OPTIONS), (Solver::ConjugateGradient, cg_options)] {
+            let s = solve(&network, solver, &options).unwrap();
+            assert!(
+                (s.sigma_eff / expected - 1.0).abs() < 1e-8,
+                "{name} {}: {} vs {expected}",
+                solver.name(),
+                s.sigma_eff
+            );
+            assert_eq!(Some(s.removed_floating), reference.nodes_removed, "{name}");
+        }
+    }
+}
