@@ -322,6 +322,79 @@ impl Packing {
     }
 }
 
+/// Profiles over the height in bins: packing fraction (exact slab
+/// volumes), mean coordination of the particles centred in the bin, and mean
+/// contact diameter of the contacts whose midpoint lies in it.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct DepthProfiles {
+    /// Bin centres above the plate [m].
+    pub height_m: Vec<f64>,
+    /// Packing fraction of each bin.
+    pub packing_fraction: Vec<f64>,
+    /// Mean coordination (NaN in empty bins).
+    pub coordination_number: Vec<f64>,
+    /// Mean contact diameter [m] (NaN where no contact), uncorrected.
+    pub contact_diameter_m: Vec<f64>,
+}
+
+impl Packing {
+    /// Depth profiles in bins of `bin_m`.
+    pub fn depth_profiles(&self, bin_m: f64, contact_factor: f64) -> DepthProfiles {
+        let height = self
+            .positions
+            .iter()
+            .zip(&self.radii)
+            .map(|(p, r)| p[1] + r)
+            .fold(0.0, f64::max);
+        let bins = ((height / bin_m).ceil() as usize).max(1);
+        let mut solid = vec![0.0; bins];
+        for (p, &r) in self.positions.iter().zip(&self.radii) {
+            let first = (((p[1] - r) / bin_m).floor().max(0.0)) as usize;
+            let last = (((p[1] + r) / bin_m).floor() as usize).min(bins - 1);
+            for (b, slot) in solid.iter_mut().enumerate().take(last + 1).skip(first) {
+                *slot += sphere_slab_volume(p[1], r, b as f64 * bin_m, (b + 1) as f64 * bin_m);
+            }
+        }
+        let pairs = self.touching_pairs(contact_factor);
+        let mut count = vec![0usize; self.positions.len()];
+        let mut dc_sum = vec![0.0; bins];
+        let mut dc_n = vec![0usize; bins];
+        for &(i, j, distance) in &pairs {
+            count[i] += 1;
+            count[j] += 1;
+            let (ri, rj) = (self.radii[i], self.radii[j]);
+            let overlap = ri + rj - distance;
+            if overlap > 0.0 {
+                let b = ((0.5 * (self.positions[i][1] + self.positions[j][1]) / bin_m) as usize).min(bins - 1);
+                dc_sum[b] += 2.0 * (ri * rj / (ri + rj) * overlap).sqrt();
+                dc_n[b] += 1;
+            }
+        }
+        let mut z_sum = vec![0.0; bins];
+        let mut z_n = vec![0usize; bins];
+        for (p, c) in self.positions.iter().zip(&count) {
+            let b = ((p[1] / bin_m) as usize).min(bins - 1);
+            z_sum[b] += *c as f64;
+            z_n[b] += 1;
+        }
+        let mean = |sum: &[f64], n: &[usize]| {
+            sum.iter()
+                .zip(n)
+                .map(|(s, &k)| if k > 0 { s / k as f64 } else { f64::NAN })
+                .collect()
+        };
+        DepthProfiles {
+            height_m: (0..bins).map(|b| (b as f64 + 0.5) * bin_m).collect(),
+            packing_fraction: solid
+                .iter()
+                .map(|v| v / (self.box_x_m * self.box_z_m * bin_m))
+                .collect(),
+            coordination_number: mean(&z_sum, &z_n),
+            contact_diameter_m: mean(&dc_sum, &dc_n),
+        }
+    }
+}
+
 /// Per-column maps over the plate.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct LocalMaps {
@@ -434,6 +507,21 @@ mod tests {
             cubic(3, 4, 1.0).structure(&Options::for_diameter(1.0)),
             Err(AnalysisError::NoCore { .. })
         ));
+    }
+
+    #[test]
+    fn depth_profiles_of_a_lattice_are_flat() {
+        // Bins of one spacing aligned with the layers: pi/6 and 6 inside
+        // (4 + 1 at the bottom and top layers, which have one vertical neighbour).
+        let d = 1e-5;
+        let p = cubic(8, 4, d);
+        let profiles = p.depth_profiles(d, 1.01);
+        assert_eq!(profiles.height_m.len(), 8);
+        for b in 0..8 {
+            assert!((profiles.packing_fraction[b] - std::f64::consts::PI / 6.0).abs() < 1e-12);
+            let expected = if b == 0 || b == 7 { 5.0 } else { 6.0 };
+            assert!((profiles.coordination_number[b] - expected).abs() < 1e-12, "bin {b}");
+        }
     }
 
     #[test]

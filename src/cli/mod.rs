@@ -3,6 +3,7 @@
 //! standard error with exit status 2; a closed pipe is success.
 
 pub mod analyze;
+pub mod conductivity;
 pub mod decay;
 pub mod dem;
 pub mod predict;
@@ -35,6 +36,8 @@ pub enum Command {
     Tui(TuiArgs),
     /// The structure of a packing: core packing fraction, coordination, contact diameters.
     Analyze(analyze::AnalyzeArgs),
+    /// Effective conductivity of a packing by nodal analysis (Chapter 5).
+    Conductivity(conductivity::ConductivityArgs),
     /// Discrete element simulation of dust-cake formation (Chapters 3-4).
     #[command(subcommand)]
     Dem(dem::DemCommand),
@@ -111,6 +114,7 @@ pub fn run(cli: Cli, out: &mut impl Write) -> anyhow::Result<Outcome> {
         Some(Command::Tui(args)) => run_tui(&args),
         Some(Command::Dem(command)) => dem::run(&command, out),
         Some(Command::Analyze(args)) => analyze::run(&args, out),
+        Some(Command::Conductivity(args)) => conductivity::run(&args, out),
         None => {
             use std::io::IsTerminal;
             if std::io::stdout().is_terminal() {

@@ -138,10 +138,10 @@ impl Network {
         let mut top = Vec::new();
         let mut keep = vec![true; n];
         let mut above_top = 0;
-        for i in 0..n {
+        for (i, kept) in keep.iter_mut().enumerate() {
             let (y, r) = (packing.positions[i][1], packing.radii[i]);
             if y - r >= plane {
-                keep[i] = false;
+                *kept = false;
                 above_top += 1;
             } else if y + r > plane {
                 top.push(i as u32);
@@ -849,7 +849,7 @@ pub fn rank_correlation(a: &[f64], b: &[f64]) -> f64 {
         let mut k = 0;
         while k < order.len() {
             let mut end = k;
-            while end + 1 < order.len() && v[order[end + 1]] == v[order[k]] {
+            while end + 1 < order.len() && v[order[end + 1]].total_cmp(&v[order[k]]).is_eq() {
                 end += 1;
             }
             let average = 0.5 * (k + end) as f64;

@@ -330,6 +330,107 @@ pub fn decay_svg(scene: &Scene, curves: &[Curve]) -> Result<String, PlotError> {
     Ok(svg)
 }
 
+/// One panel: x-axis label, points (x, height in um), caption.
+type Panel<'a> = (&'a str, Vec<(f64, f64)>, &'a str);
+
+/// The conductivity figure (after Figure 5.4b): the potential of each
+/// conducting particle against its height, and the depth profiles of packing
+/// fraction, coordination and contact diameter, heights in micrometres.
+pub fn conductivity_svg(
+    title: &str,
+    potentials: &[(f64, f64)],
+    profiles: &crate::analysis::DepthProfiles,
+) -> Result<String, PlotError> {
+    if potentials.is_empty() {
+        return Err(PlotError::Empty);
+    }
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (1200, 760)).into_drawing_area();
+        root.fill(&WHITE).map_err(backend)?;
+        let root = root.titled(title, ("sans-serif", 17)).map_err(backend)?;
+        let panels = root.split_evenly((2, 2));
+        let top_um = profiles.height_m.last().copied().unwrap_or(0.0) * 1e6 * 1.05;
+        let v_max = potentials.iter().map(|p| p.1).fold(0.0f64, f64::max).max(1e-12);
+        let finite = |v: &[f64]| v.iter().copied().filter(|x| x.is_finite()).fold(0.0f64, f64::max);
+        let series: [Panel; 4] = [
+            (
+                "potential [V]",
+                potentials.iter().map(|(h, v)| (*v, h * 1e6)).collect(),
+                "potential against height",
+            ),
+            (
+                "packing fraction [-]",
+                profiles
+                    .height_m
+                    .iter()
+                    .zip(&profiles.packing_fraction)
+                    .map(|(h, v)| (*v, h * 1e6))
+                    .collect(),
+                "packing fraction",
+            ),
+            (
+                "coordination number [-]",
+                profiles
+                    .height_m
+                    .iter()
+                    .zip(&profiles.coordination_number)
+                    .filter(|(_, v)| v.is_finite())
+                    .map(|(h, v)| (*v, h * 1e6))
+                    .collect(),
+                "coordination",
+            ),
+            (
+                "contact diameter [nm]",
+                profiles
+                    .height_m
+                    .iter()
+                    .zip(&profiles.contact_diameter_m)
+                    .filter(|(_, v)| v.is_finite())
+                    .map(|(h, v)| (v * 1e9, h * 1e6))
+                    .collect(),
+                "contact diameter (uncorrected)",
+            ),
+        ];
+        let limits = [
+            v_max * 1.05,
+            finite(&profiles.packing_fraction).max(0.1) * 1.1,
+            finite(&profiles.coordination_number).max(1.0) * 1.1,
+            finite(&profiles.contact_diameter_m).max(1e-12) * 1e9 * 1.1,
+        ];
+        for (k, (panel, (x_label, points, caption))) in panels.iter().zip(series).enumerate() {
+            let mut chart = ChartBuilder::on(panel)
+                .margin(12)
+                .caption(caption, ("sans-serif", 14))
+                .x_label_area_size(40)
+                .y_label_area_size(60)
+                .build_cartesian_2d(0f64..limits[k], 0f64..top_um.max(1e-6))
+                .map_err(backend)?;
+            chart
+                .configure_mesh()
+                .x_desc(x_label)
+                .y_desc("height above the plate [µm]")
+                .draw()
+                .map_err(backend)?;
+            if k == 0 {
+                chart
+                    .draw_series(
+                        points
+                            .iter()
+                            .map(|p| Circle::new(*p, 1, RGBColor(31, 119, 180).filled())),
+                    )
+                    .map_err(backend)?;
+            } else {
+                chart
+                    .draw_series(LineSeries::new(points, RGBColor(31, 119, 180).stroke_width(2)))
+                    .map_err(backend)?;
+            }
+        }
+        root.present().map_err(backend)?;
+    }
+    Ok(svg)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

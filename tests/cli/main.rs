@@ -2,6 +2,7 @@
 
 mod analyze;
 mod common;
+mod conductivity;
 mod decay;
 mod dem;
 mod predict;
