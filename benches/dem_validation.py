@@ -18,6 +18,7 @@ target/validation-runs, so an interrupted validation resumes.
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -33,12 +34,21 @@ def sh(*args):
     return subprocess.run(args, check=True, capture_output=True, text=True).stdout
 
 
+WALL_CAP = float(os.environ.get("WALL_CAP_S", "600"))
+
+
 def run(name, *args):
-    """dem run into RUNS/name unless it is there; returns (run.toml text, wall seconds)."""
+    """dem run into RUNS/name unless it is there. A run past WALL_CAP_S
+    (default 600 s) gets Ctrl-C and is recorded as cancelled."""
     folder = os.path.join(RUNS, name)
     if not os.path.isdir(folder):
         start = time.time()
-        subprocess.run([BIN, "dem", "run", "--quiet", "--out", folder, *args], check=False)
+        child = subprocess.Popen([BIN, "dem", "run", "--quiet", "--out", folder, *args])
+        try:
+            child.wait(timeout=WALL_CAP)
+        except subprocess.TimeoutExpired:
+            child.send_signal(signal.SIGINT)
+            child.wait()
         print(f"{name}: {time.time() - start:.0f} s", file=sys.stderr)
     return folder
 
@@ -106,11 +116,13 @@ def main():
             "",
             "Eq. 6.9 is evaluated at the measured packing fraction (it relates z to rho).",
             "",
+            "Runs past the wall cap (WALL_CAP_S) were cancelled; their packing is analysed as it stood.",
+            "",
             "| d | E [V/m] | status | steps | wall [s] | rho | Eq. 6.8 | error | z | Eq. 6.9 at rho | error |",
             "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
-        for d in ["1um", "10um", "100um"]:
-            for e in ["1e4", "1e5", "1e6"]:
+        for e in ["1e6", "1e5", "1e4"]:
+            for d in ["1um", "10um", "100um"]:
                 folder = run(f"cohesive-d{d}-E{e}", "--diameter", d, "--field", e + "V/m")
                 r = record(folder)
                 try:

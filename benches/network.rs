@@ -1,0 +1,116 @@
+//! Nodal-analysis speed against shared/bench/network/README.md's peer
+//! figures (wall seconds, 2 cores): the two 100,000-node networks by direct
+//! and by preconditioned CG, a 1,000,000-node network by CG, and
+//! Gauss-Seidel to 1e-6 and 1e-12 on the dense 100,000-node one.
+//! A plain timed harness (median of 3; Gauss-Seidel once): criterion's ten
+//! samples would take half an hour for Gauss-Seidel alone.
+//!   cargo bench --bench network [-- quick]   (quick skips Gauss-Seidel and 1e6)
+//! Times cover everything from the network to sigma_eff: pruning, assembly,
+//! ordering, factorisation or iterations, and the currents.
+
+use std::io::Read;
+use std::time::Instant;
+
+use dustcake::network::{Network, SolveOptions, Solver, solve};
+
+fn load(name: &str) -> (Network, f64) {
+    let folder = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/bench/network").join(name);
+    let read = |f: &str| std::fs::read_to_string(folder.join(f)).expect("shared/bench/network beside the repository");
+    let mut edges = String::new();
+    flate2::read::GzDecoder::new(std::fs::File::open(folder.join("edges.csv.gz")).expect("edges"))
+        .read_to_string(&mut edges)
+        .expect("gzip");
+    let (network, reference) = Network::from_bench_text(&read("meta.toml"), &read("electrodes.csv"), &edges).expect("parses");
+    (network, reference.sigma_eff_s_per_m.expect("reference"))
+}
+
+/// The dense construction of shared/bench/network at n^3 nodes: lattice
+/// bonds present with probability 5/6 (mean coordination 5), log-normal
+/// conductances over about 2.4 decades, periodic sideways.
+fn generated(n: usize) -> Network {
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let index = |x: usize, y: usize, z: usize| ((y * n + z) * n + x) as u32;
+    let mut edges = Vec::with_capacity(3 * n * n * n);
+    for y in 0..n {
+        for z in 0..n {
+            for x in 0..n {
+                let mut bonds = vec![index((x + 1) % n, y, z), index(x, y, (z + 1) % n)];
+                if y + 1 < n {
+                    bonds.push(index(x, y + 1, z));
+                }
+                for other in bonds {
+                    if rng.random::<f64>() < 5.0 / 6.0 {
+                        edges.push((index(x, y, z), other, (rng.random::<f64>() * 5.5 - 2.75).exp()));
+                    }
+                }
+            }
+        }
+    }
+    Network {
+        nodes: n * n * n,
+        edges,
+        bottom: (0..n * n).map(|k| k as u32).collect(),
+        top: ((n - 1) * n * n..n * n * n).map(|k| k as u32).collect(),
+        conducting_depth_m: (n - 1) as f64 * 1e-5,
+        area_m2: (n * n) as f64 * 1e-10,
+        delta_v: 1.0,
+    }
+}
+
+fn time(network: &Network, solver: Solver, tolerance: f64, repeats: usize) -> (f64, f64, usize) {
+    let options = SolveOptions {
+        tolerance,
+        max_iterations: 1_000_000,
+        check_every: 20,
+    };
+    let mut runs: Vec<(f64, f64, usize)> = (0..repeats)
+        .map(|_| {
+            let start = Instant::now();
+            let s = solve(network, solver, &options).expect("the 1e5 networks and CG always solve");
+            (start.elapsed().as_secs_f64(), s.sigma_eff, s.iterations)
+        })
+        .collect();
+    runs.sort_by(|a, b| a.0.total_cmp(&b.0));
+    runs[runs.len() / 2]
+}
+
+fn main() {
+    let quick = std::env::args().any(|a| a == "quick");
+    println!("threads: {}", rayon::current_num_threads());
+    for name in ["dense-1e5", "loose-1e5"] {
+        let (network, reference) = load(name);
+        for (solver, tolerance) in [(Solver::Direct, 1e-12), (Solver::ConjugateGradient, 1e-10)] {
+            let (seconds, sigma, iterations) = time(&network, solver, tolerance, 3);
+            println!(
+                "{name} {:<7} {seconds:8.3} s  ({iterations} iterations)  sigma error {:.1e}",
+                solver.name(),
+                (sigma / reference - 1.0).abs()
+            );
+        }
+    }
+    if quick {
+        return;
+    }
+    let big = generated(100);
+    let (cg_seconds, cg_sigma, cg_iterations) = time(&big, Solver::ConjugateGradient, 1e-10, 1);
+    println!("dense-1e6 (generated) cg     {cg_seconds:8.3} s  ({cg_iterations} iterations, sigma {cg_sigma:.10e})");
+    // The direct solver is not asked for at 1e6; try it and report what happens.
+    let start = Instant::now();
+    match solve(&big, Solver::Direct, &SolveOptions::default()) {
+        Ok(s) => println!(
+            "dense-1e6 (generated) direct {:8.3} s  (cg and direct differ by {:.1e})",
+            start.elapsed().as_secs_f64(),
+            (cg_sigma / s.sigma_eff - 1.0).abs()
+        ),
+        Err(error) => println!("dense-1e6 (generated) direct failed after {:.1} s: {error}", start.elapsed().as_secs_f64()),
+    }
+    let (network, reference) = load("dense-1e5");
+    for tolerance in [1e-6, 1e-12] {
+        let (seconds, sigma, sweeps) = time(&network, Solver::GaussSeidel, tolerance, 1);
+        println!(
+            "dense-1e5 gauss-seidel to {tolerance:e}: {seconds:8.3} s  ({sweeps} sweeps)  sigma error {:.1e}",
+            (sigma / reference - 1.0).abs()
+        );
+    }
+}
