@@ -8,19 +8,16 @@
 //! Times cover everything from the network to sigma_eff: pruning, assembly,
 //! ordering, factorisation or iterations, and the currents.
 
-use std::io::Read;
 use std::time::Instant;
 
+use dustcake::cli::conductivity::read_bench_network;
 use dustcake::network::{Network, SolveOptions, Solver, solve};
 
 fn load(name: &str) -> (Network, f64) {
-    let folder = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/bench/network").join(name);
-    let read = |f: &str| std::fs::read_to_string(folder.join(f)).expect("shared/bench/network beside the repository");
-    let mut edges = String::new();
-    flate2::read::GzDecoder::new(std::fs::File::open(folder.join("edges.csv.gz")).expect("edges"))
-        .read_to_string(&mut edges)
-        .expect("gzip");
-    let (network, reference) = Network::from_bench_text(&read("meta.toml"), &read("electrodes.csv"), &edges).expect("parses");
+    let folder = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/bench/network")
+        .join(name);
+    let (network, reference) = read_bench_network(&folder).expect("shared/bench/network beside the repository");
     (network, reference.sigma_eff_s_per_m.expect("reference"))
 }
 
@@ -103,7 +100,10 @@ fn main() {
             start.elapsed().as_secs_f64(),
             (cg_sigma / s.sigma_eff - 1.0).abs()
         ),
-        Err(error) => println!("dense-1e6 (generated) direct failed after {:.1} s: {error}", start.elapsed().as_secs_f64()),
+        Err(error) => println!(
+            "dense-1e6 (generated) direct failed after {:.1} s: {error}",
+            start.elapsed().as_secs_f64()
+        ),
     }
     let (network, reference) = load("dense-1e5");
     for tolerance in [1e-6, 1e-12] {

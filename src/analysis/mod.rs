@@ -146,6 +146,15 @@ impl Packing {
         Ok(())
     }
 
+    /// The packing's height: its highest particle surface [m].
+    pub fn height(&self) -> f64 {
+        self.positions
+            .iter()
+            .zip(&self.radii)
+            .map(|(p, r)| p[1] + r)
+            .fold(0.0, f64::max)
+    }
+
     /// The median diameter [m].
     pub fn median_diameter(&self) -> f64 {
         let mut d: Vec<f64> = self.radii.iter().map(|r| 2.0 * r).collect();
@@ -214,12 +223,7 @@ impl Packing {
     /// Packing fraction, coordination and their distributions in the core.
     pub fn structure(&self, options: &Options) -> Result<Structure, AnalysisError> {
         self.validate()?;
-        let height = self
-            .positions
-            .iter()
-            .zip(&self.radii)
-            .map(|(p, r)| p[1] + r)
-            .fold(0.0, f64::max);
+        let height = self.height();
         let bottom = options.plate_layer_m;
         let top = height - options.top_layer_m;
         if top <= bottom {
@@ -340,12 +344,7 @@ pub struct DepthProfiles {
 impl Packing {
     /// Depth profiles in bins of `bin_m`.
     pub fn depth_profiles(&self, bin_m: f64, contact_factor: f64) -> DepthProfiles {
-        let height = self
-            .positions
-            .iter()
-            .zip(&self.radii)
-            .map(|(p, r)| p[1] + r)
-            .fold(0.0, f64::max);
+        let height = self.height();
         let bins = ((height / bin_m).ceil() as usize).max(1);
         let mut solid = vec![0.0; bins];
         for (p, &r) in self.positions.iter().zip(&self.radii) {

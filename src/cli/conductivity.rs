@@ -91,7 +91,8 @@ pub struct ConductivityArgs {
     pub format: AnalyzeFormat,
 }
 
-fn read_bench_network(dir: &std::path::Path) -> anyhow::Result<(Network, Reference)> {
+/// Reads a test network folder (meta.toml, electrodes.csv, edges.csv.gz or edges.csv).
+pub fn read_bench_network(dir: &std::path::Path) -> anyhow::Result<(Network, Reference)> {
     let read = |name: &str| {
         std::fs::read_to_string(dir.join(name)).with_context(|| format!("cannot read '{}'", dir.join(name).display()))
     };

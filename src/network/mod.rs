@@ -127,12 +127,7 @@ impl Network {
         correction: f64,
     ) -> Result<PackingNetwork, NetworkError> {
         let n = packing.positions.len();
-        let height = packing
-            .positions
-            .iter()
-            .zip(&packing.radii)
-            .map(|(p, r)| p[1] + r)
-            .fold(0.0, f64::max);
+        let height = packing.height();
         let plane = 0.9 * height;
         let mut bottom = Vec::new();
         let mut top = Vec::new();

@@ -47,6 +47,21 @@ impl Run {
     }
 }
 
+/// Asserts `stderr` holds one sentence, apart from clap's list of possible
+/// values, its tips and its pointer to --help.
+pub fn assert_one_sentence(stderr: &str, what: &str) {
+    let lines = stderr
+        .lines()
+        .filter(|l| {
+            !l.trim().is_empty()
+                && !l.contains("[possible values")
+                && !l.contains("try '--help'")
+                && !l.contains("tip:")
+        })
+        .count();
+    assert_eq!(lines, 1, "{what}: {stderr}");
+}
+
 pub fn rel(a: f64, b: f64) -> f64 {
     (a - b).abs() / b.abs()
 }

@@ -93,3 +93,32 @@ fn bad_conductivity_inputs() {
     .bad_input("two lengths");
     dustcake_in(Some(dir.path()), &["conductivity", "--sigma-particle", "-1S/m", "r"]).bad_input("'-1S/m'");
 }
+
+/// The library against shared/bench/network's independent solutions: direct
+/// and CG match sigma_eff to 1e-8 and remove exactly the reference's nodes.
+#[test]
+fn bench_networks_match_the_independent_direct_solver() {
+    use dustcake::network::{SolveOptions, Solver, solve};
+    for name in ["dense-1e5", "loose-1e5"] {
+        let folder = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../shared/bench/network")
+            .join(name);
+        let (network, reference) = dustcake::cli::conductivity::read_bench_network(&folder).unwrap();
+        let expected = reference.sigma_eff_s_per_m.unwrap();
+        for solver in [Solver::Direct, Solver::ConjugateGradient] {
+            let options = SolveOptions {
+                tolerance: 1e-12,
+                max_iterations: 100_000,
+                check_every: 10,
+            };
+            let s = solve(&network, solver, &options).unwrap();
+            assert!(
+                rel(s.sigma_eff, expected) < 1e-8,
+                "{name} {}: {} vs {expected}",
+                solver.name(),
+                s.sigma_eff
+            );
+            assert_eq!(Some(s.removed_floating), reference.nodes_removed, "{name}");
+        }
+    }
+}

@@ -184,15 +184,6 @@ fn bad_decay_inputs_are_refused_with_one_sentence() {
     ];
     for (args, needle) in cases {
         let stderr = dustcake_in(Some(dir.path()), args).bad_input(needle);
-        let lines = stderr
-            .lines()
-            .filter(|l| {
-                !l.trim().is_empty()
-                    && !l.contains("[possible values")
-                    && !l.contains("try '--help'")
-                    && !l.contains("tip:")
-            })
-            .count();
-        assert_eq!(lines, 1, "{args:?}: {stderr}");
+        crate::common::assert_one_sentence(&stderr, &format!("{args:?}"));
     }
 }

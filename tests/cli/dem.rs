@@ -167,11 +167,7 @@ fn bad_dem_inputs_are_refused_with_one_sentence() {
     ];
     for (args, needle) in cases {
         let stderr = dustcake_in(Some(dir.path()), args).bad_input(needle);
-        let lines = stderr
-            .lines()
-            .filter(|l| !l.trim().is_empty() && !l.contains("try '--help'"))
-            .count();
-        assert_eq!(lines, 1, "{args:?}: {stderr}");
+        crate::common::assert_one_sentence(&stderr, &format!("{args:?}"));
     }
     assert!(!dir.path().join("x").exists());
 }

@@ -245,16 +245,7 @@ fn bad_inputs_are_refused_with_one_clear_sentence() {
         let stderr = dustcake_in(Some(dir.path()), args).bad_input(needle);
         // One sentence: clap adds only its list of possible values and its
         // pointer to --help.
-        let lines: Vec<&str> = stderr
-            .lines()
-            .filter(|l| {
-                !l.trim().is_empty()
-                    && !l.contains("[possible values")
-                    && !l.contains("try '--help'")
-                    && !l.contains("tip:")
-            })
-            .collect();
-        assert_eq!(lines.len(), 1, "{args:?}: {stderr}");
+        crate::common::assert_one_sentence(&stderr, &format!("{args:?}"));
     }
     let unknown_key = dustcake_in(Some(dir.path()), &["predict", "--coefficients", "typo.toml"]).stderr;
     assert!(
