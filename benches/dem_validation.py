@@ -54,6 +54,8 @@ def run(name, *args):
 
 
 def record(folder):
+    if not os.path.exists(os.path.join(folder, "run.toml")):
+        sys.exit(f"{folder} has no run.toml: the run did not start (see its error above)")
     values = {}
     for line in open(os.path.join(folder, "run.toml")):
         if line.startswith("["):
