@@ -54,6 +54,20 @@ pub enum AnalysisError {
         /// Box side z [m].
         box_z: f64,
     },
+    /// Two particles overlap more than any contact can.
+    #[error(
+        "particles {i} and {j} overlap by {percent:.0} % of the smaller radius; more than {limit:.0} % is no physical contact"
+    )]
+    Overlap {
+        /// First particle.
+        i: usize,
+        /// Second particle.
+        j: usize,
+        /// Overlap in percent of the smaller radius.
+        percent: f64,
+        /// The limit in percent.
+        limit: f64,
+    },
     /// The core is empty: the packing is thinner than the layers left out.
     #[error("the packing is {height:e} m high, too thin for a core between {bottom:e} m and {top:e} m")]
     NoCore {
@@ -143,7 +157,79 @@ impl Packing {
                 });
             }
         }
+        // The DEM's own limit (run.max_overlap_fraction) is 40 %; impacts at
+        // 1e6 V/m reach 10-15 % by design (physics.md).
+        let limit = 0.5;
+        for (i, j, distance) in self.touching_pairs(1.0) {
+            let overlap = self.radii[i] + self.radii[j] - distance;
+            let smaller = self.radii[i].min(self.radii[j]);
+            if overlap > limit * smaller {
+                return Err(AnalysisError::Overlap {
+                    i,
+                    j,
+                    percent: 100.0 * overlap / smaller,
+                    limit: 100.0 * limit,
+                });
+            }
+        }
         Ok(())
+    }
+
+    /// The radial distribution function of the core particles up to
+    /// `max_distance`, in `bins` shells: `g(r) = n(r) / (N_core rho_n 4 pi r^2 dr)`,
+    /// rho_n the core's number density. Returns (shell centres [m], g).
+    pub fn radial_distribution(&self, options: &Options, max_distance: f64, bins: usize) -> (Vec<f64>, Vec<f64>) {
+        let height = self.height();
+        let (bottom, top) = (options.plate_layer_m, height - options.top_layer_m);
+        let in_core = |i: usize| (bottom..=top).contains(&self.positions[i][1]);
+        let core = (0..self.positions.len()).filter(|&i| in_core(i)).count();
+        let dr = max_distance / bins as f64;
+        let mut counts = vec![0.0; bins];
+        for (i, j, distance) in self.pairs_within(max_distance) {
+            let b = ((distance / dr) as usize).min(bins - 1);
+            counts[b] += f64::from(u8::from(in_core(i))) + f64::from(u8::from(in_core(j)));
+        }
+        let density = core as f64 / (self.box_x_m * self.box_z_m * (top - bottom).max(f64::MIN_POSITIVE));
+        let centres: Vec<f64> = (0..bins).map(|b| (b as f64 + 0.5) * dr).collect();
+        let g = centres
+            .iter()
+            .zip(&counts)
+            .map(|(r, c)| c / (core.max(1) as f64 * density * 4.0 * std::f64::consts::PI * r * r * dr))
+            .collect();
+        (centres, g)
+    }
+
+    /// The force ratio of Eq. 4.7 for every particle: `sum_j |F_vdw,ij| / F_e,i`,
+    /// van der Waals by Eq. 2.7 at `max(h, h_min)` within `cutoff` of contact,
+    /// and `F_e = q E + q^2 / (16 pi eps0 h_d^2)` (3.5) with the Pauthenier
+    /// charge at the local field `field(x, z)`.
+    pub fn force_ratio(
+        &self,
+        hamaker: f64,
+        minimum_separation: f64,
+        cutoff: f64,
+        dielectric_constant: f64,
+        field: impl Fn(f64, f64) -> f64,
+    ) -> Vec<f64> {
+        use crate::dem::forces;
+        let max_r = self.radii.iter().copied().fold(0.0, f64::max);
+        let mut vdw = vec![0.0; self.positions.len()];
+        for (i, j, distance) in self.pairs_within(2.0 * max_r + cutoff) {
+            let gap = distance - self.radii[i] - self.radii[j];
+            if gap < cutoff {
+                let f = forces::vdw_spheres(hamaker, self.radii[i], self.radii[j], gap.max(minimum_separation));
+                vdw[i] += f;
+                vdw[j] += f;
+            }
+        }
+        (0..self.positions.len())
+            .map(|i| {
+                let p = self.positions[i];
+                let e = field(p[0], p[2]);
+                let q = forces::charge_per_field(self.radii[i], dielectric_constant) * e;
+                vdw[i] / (q * e + forces::image_force(q, p[1].max(0.5 * self.radii[i])))
+            })
+            .collect()
     }
 
     /// The packing's height: its highest particle surface [m].
@@ -164,9 +250,17 @@ impl Packing {
 
     /// Every touching pair (i < j) with its centre distance, by a cell grid.
     pub fn touching_pairs(&self, contact_factor: f64) -> Vec<(usize, usize, f64)> {
-        let n = self.positions.len();
         let max_r = self.radii.iter().copied().fold(0.0, f64::max);
-        let cell = 2.0 * max_r * contact_factor;
+        self.pairs_within(2.0 * max_r * contact_factor)
+            .into_iter()
+            .filter(|&(i, j, distance)| distance < contact_factor * (self.radii[i] + self.radii[j]))
+            .collect()
+    }
+
+    /// Every pair (i < j) whose centres lie closer than `cutoff` [m].
+    pub fn pairs_within(&self, cutoff: f64) -> Vec<(usize, usize, f64)> {
+        let n = self.positions.len();
+        let cell = cutoff.max(f64::MIN_POSITIVE);
         let nx = ((self.box_x_m / cell).floor() as usize).max(1);
         let nz = ((self.box_z_m / cell).floor() as usize).max(1);
         let top = self.positions.iter().map(|p| p[1]).fold(0.0, f64::max);
@@ -209,7 +303,7 @@ impl Packing {
                                 periodic(q[2] - p[2], self.box_z_m),
                             ];
                             let distance = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-                            if distance < contact_factor * (self.radii[i] + self.radii[j]) {
+                            if distance < cutoff {
                                 pairs.push((i, j, distance));
                             }
                         }
@@ -521,6 +615,54 @@ mod tests {
             let expected = if b == 0 || b == 7 { 5.0 } else { 6.0 };
             assert!((profiles.coordination_number[b] - expected).abs() < 1e-12, "bin {b}");
         }
+    }
+
+    #[test]
+    fn rdf_of_a_lattice_peaks_at_the_spacing_and_overlaps_are_checked() {
+        let d = 1e-5;
+        let p = cubic(12, 6, d);
+        let (r, g) = p.radial_distribution(&Options::for_diameter(d), 1.5 * d, 30);
+        // The first non-zero shell is the spacing (the sqrt(2) s shell holds
+        // 12 at twice r^2, so its g is as high: no claim about the maximum).
+        let first_shell = g.iter().position(|v| *v > 0.0).unwrap();
+        assert!(
+            (r[first_shell] - d).abs() <= 0.05 * d,
+            "first shell at the spacing: {}",
+            r[first_shell]
+        );
+        // Six neighbours in the first shell: integral of rho g 4 pi r^2 dr = 6.
+        let (bottom, top) = (2.0 * d, p.height() - 2.0 * d);
+        let core = p.positions.iter().filter(|q| (bottom..=top).contains(&q[1])).count() as f64;
+        let density = core / (p.box_x_m * p.box_z_m * (top - bottom));
+        let dr = 1.5 * d / 30.0;
+        let first: f64 = r
+            .iter()
+            .zip(&g)
+            .filter(|(x, _)| **x < 1.2 * d)
+            .map(|(x, g)| density * g * 4.0 * std::f64::consts::PI * x * x * dr)
+            .sum();
+        assert!((first - 6.0).abs() < 0.6, "{first}");
+        let mut squeezed = cubic(4, 4, d);
+        squeezed.positions[1][2] = squeezed.positions[0][2] + 0.3 * d;
+        assert!(matches!(squeezed.validate(), Err(AnalysisError::Overlap { .. })));
+    }
+
+    #[test]
+    fn force_ratio_of_two_touching_spheres_by_hand() {
+        // Two spheres at h < h_min on the plate-free axis: each feels Eq. 2.7
+        // at h_min; F_e = q E + image at its height.
+        let r: f64 = 5e-6;
+        let p = Packing {
+            positions: vec![[2e-5, 1e-3, 2e-5], [2e-5 + 2.0 * r, 1e-3, 2e-5]],
+            radii: vec![r, r],
+            box_x_m: 1e-4,
+            box_z_m: 1e-4,
+        };
+        let ratio = p.force_ratio(6.5e-20, 1e-9, 1e-8, 2.0, |_, _| 1e5);
+        let q = crate::dem::forces::charge_per_field(r, 2.0) * 1e5;
+        let expected =
+            crate::dem::forces::vdw_spheres(6.5e-20, r, r, 1e-9) / (q * 1e5 + crate::dem::forces::image_force(q, 1e-3));
+        assert!((ratio[0] / expected - 1.0).abs() < 1e-12 && (ratio[1] / expected - 1.0).abs() < 1e-12);
     }
 
     #[test]

@@ -207,6 +207,26 @@ pub fn load(args: &AnalyzeArgs) -> anyhow::Result<(Packing, Option<f64>, Option<
     Ok((packing, args.youngs_simulated, None))
 }
 
+/// Bin edges (low, high) [m] and counts of `values` in `bins` equal bins.
+fn histogram(values: &[f64], bins: usize) -> Vec<(f64, f64, usize)> {
+    let (low, high) = values
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(l, h), &v| (l.min(v), h.max(v)));
+    if values.is_empty() || high <= low {
+        return Vec::new();
+    }
+    let width = (high - low) / bins as f64;
+    let mut counts = vec![0usize; bins];
+    for v in values {
+        counts[(((v - low) / width) as usize).min(bins - 1)] += 1;
+    }
+    counts
+        .into_iter()
+        .enumerate()
+        .map(|(k, c)| (low + k as f64 * width, low + (k + 1) as f64 * width, c))
+        .collect()
+}
+
 /// Runs `analyze`.
 pub fn run(args: &AnalyzeArgs, out: &mut impl Write) -> anyhow::Result<Outcome> {
     let (packing, youngs_simulated, scene) = load(args)?;
@@ -221,12 +241,31 @@ pub fn run(args: &AnalyzeArgs, out: &mut impl Write) -> anyhow::Result<Outcome> 
         diameters.iter().sum::<f64>() / diameters.len() as f64
     };
     let local = scene
+        .as_ref()
         .filter(|s| s.field.shape != crate::dem::FieldShape::Uniform)
-        .map(|s| local_analysis(&packing, &s, args.cells));
+        .map(|s| local_analysis(&packing, s, args.cells));
+    let (rdf_r, rdf_g) = packing.radial_distribution(&Options::for_diameter(d), 4.0 * d, 80);
+    let histogram = histogram(&diameters, 20);
+    // Eq. 4.7 needs the run's material and field: run folders only.
+    let force_ratio = scene.as_ref().map(|s| {
+        let m = &s.material;
+        let cutoff = crate::dem::forces::vdw_cutoff(m.minimum_separation_m, m.vdw_cutoff_fraction);
+        let ratios = packing.force_ratio(
+            m.hamaker_j,
+            m.minimum_separation_m,
+            cutoff,
+            m.dielectric_constant,
+            |x, z| crate::dem::local_field(&s.field, packing.box_x_m, packing.box_z_m, x, z),
+        );
+        ratios.iter().sum::<f64>() / ratios.len() as f64
+    });
     match args.format {
         AnalyzeFormat::Json => {
             let value = json!({
                 "local": local,
+                "rdf": {"r_over_d": rdf_r.iter().map(|r| r / d).collect::<Vec<_>>(), "g": rdf_g},
+                "contact_diameter_histogram_m": histogram,
+                "force_ratio_mean": force_ratio,
                 "particles": structure.particles,
                 "median_diameter_m": d,
                 "height_m": structure.height_m,
@@ -272,6 +311,18 @@ pub fn run(args: &AnalyzeArgs, out: &mut impl Write) -> anyhow::Result<Outcome> 
                 } else {
                     " (uncorrected)"
                 }
+            )?;
+            if let Some(chi) = force_ratio {
+                writeln!(out, "force ratio (4.7)    {chi:.4e} mean of sum |F_vdw| / F_e")?;
+            }
+            let first_peak = rdf_g
+                .iter()
+                .enumerate()
+                .max_by(|a, b| a.1.total_cmp(b.1))
+                .map_or(f64::NAN, |(k, _)| rdf_r[k] / d);
+            writeln!(
+                out,
+                "radial distribution  highest peak at {first_peak:.3} d (--format json gives g(r) to 4 d)"
             )?;
             if let Some(local) = &local {
                 writeln!(
