@@ -77,6 +77,19 @@ fn main() {
     println!("threads: {}", rayon::current_num_threads());
     for name in ["dense-1e5", "loose-1e5"] {
         let (network, reference) = load(name);
+        // Pruning, assembly and the currents alone (no iteration), to read
+        // against peers that time the solve of an assembled matrix.
+        let start = Instant::now();
+        let setup = SolveOptions {
+            tolerance: 1e-10,
+            max_iterations: 0,
+            check_every: 20,
+        };
+        solve(&network, Solver::ConjugateGradient, &setup).expect("assembles");
+        println!(
+            "{name} setup   {:8.3} s  (pruning, assembly, currents)",
+            start.elapsed().as_secs_f64()
+        );
         for (solver, tolerance) in [(Solver::Direct, 1e-12), (Solver::ConjugateGradient, 1e-10)] {
             let (seconds, sigma, iterations) = time(&network, solver, tolerance, 3);
             println!(

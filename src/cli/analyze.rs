@@ -227,10 +227,13 @@ fn histogram(values: &[f64], bins: usize) -> Vec<(f64, f64, usize)> {
         .collect()
 }
 
+/// How particle numbers in errors map to file lines.
+pub const ROW_NOTE: &str = "in the particle file (particle k is data row k, line k + 2 of a CSV file)";
+
 /// Runs `analyze`.
 pub fn run(args: &AnalyzeArgs, out: &mut impl Write) -> anyhow::Result<Outcome> {
     let (packing, youngs_simulated, scene) = load(args)?;
-    packing.validate()?;
+    packing.validate().context(ROW_NOTE)?;
     let d = packing.median_diameter();
     let structure = packing.structure(&Options::for_diameter(d))?;
     let moduli = youngs_simulated.map(|sim| (sim, args.youngs_real));
@@ -264,6 +267,7 @@ pub fn run(args: &AnalyzeArgs, out: &mut impl Write) -> anyhow::Result<Outcome> 
             let value = json!({
                 "local": local,
                 "rdf": {"r_over_d": rdf_r.iter().map(|r| r / d).collect::<Vec<_>>(), "g": rdf_g},
+                "depth_profiles": packing.depth_profiles(2.0 * d, 1.01),
                 "contact_diameter_histogram_m": histogram,
                 "force_ratio_mean": force_ratio,
                 "particles": structure.particles,

@@ -140,7 +140,7 @@ pub fn run(args: &ConductivityArgs, out: &mut impl Write) -> anyhow::Result<Outc
             let (packing, youngs, _) = super::analyze::load(&analyze)?;
             (packing, youngs)
         };
-        packing.validate()?;
+        packing.validate().context(super::analyze::ROW_NOTE)?;
         let correction = youngs.map_or(1.0, |sim| (sim / args.youngs_real).powf(args.exponent));
         let conductance = match args.conductance {
             ConductanceChoice::Contact => Conductance::Contact {
