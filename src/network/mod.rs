@@ -708,6 +708,9 @@ fn gauss_seidel(system: &System, x: &mut [f64], options: &SolveOptions) -> (usiz
 }
 
 fn conjugate_gradient(system: &System, x: &mut [f64], options: &SolveOptions) -> (usize, Vec<(usize, f64)>, f64) {
+    // Three passes an iteration instead of five: the product with p yields
+    // p . Ap as it goes, and one pass updates x and r, applies the Jacobi
+    // preconditioner and sums r.r and r.z.
     let m = x.len();
     let b_norm = system
         .rhs
@@ -721,38 +724,43 @@ fn conjugate_gradient(system: &System, x: &mut [f64], options: &SolveOptions) ->
     let mut z: Vec<f64> = r.iter().zip(&inverse_diagonal).map(|(r, d)| r * d).collect();
     let mut p = z.clone();
     let mut ap = vec![0.0; m];
-    let mut rz: f64 = r.par_iter().zip(&z).map(|(a, b)| a * b).sum();
+    let mut rz: f64 = r.iter().zip(&z).map(|(a, b)| a * b).sum();
     let mut iterations = 0;
     let mut residual = r.iter().map(|v| v * v).sum::<f64>().sqrt() / b_norm;
     let mut history = Vec::new();
     while iterations < options.max_iterations && residual > options.tolerance {
-        system.multiply(&p, &mut ap);
-        let alpha = rz / p.par_iter().zip(&ap).map(|(a, b)| a * b).sum::<f64>();
-        let r_sq: f64 = x
+        let p_ap: f64 = ap
             .par_iter_mut()
-            .zip(r.par_iter_mut())
-            .zip(p.par_iter().zip(ap.par_iter()))
+            .enumerate()
             .with_min_len(4096)
-            .map(|((x, r), (p, ap))| {
-                *x += alpha * p;
-                *r -= alpha * ap;
-                *r * *r
+            .map(|(k, out)| {
+                let mut sum = system.diagonal[k] * p[k];
+                for q in system.row_offsets[k]..system.row_offsets[k + 1] {
+                    sum += system.values[q] * p[system.columns[q] as usize];
+                }
+                *out = sum;
+                sum * p[k]
             })
             .sum();
+        let alpha = rz / p_ap;
+        let (r_sq, rz_new): (f64, f64) = x
+            .par_iter_mut()
+            .zip(r.par_iter_mut())
+            .zip(z.par_iter_mut())
+            .zip(p.par_iter().zip(ap.par_iter()).zip(inverse_diagonal.par_iter()))
+            .with_min_len(4096)
+            .map(|(((x, r), z), ((p, ap), d))| {
+                *x += alpha * p;
+                *r -= alpha * ap;
+                *z = *r * d;
+                (*r * *r, *z * *r)
+            })
+            .reduce(|| (0.0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1));
         residual = r_sq.sqrt() / b_norm;
         iterations += 1;
         if residual <= options.tolerance {
             break;
         }
-        let rz_new: f64 = z
-            .par_iter_mut()
-            .zip(r.par_iter().zip(inverse_diagonal.par_iter()))
-            .with_min_len(4096)
-            .map(|(z, (r, d))| {
-                *z = r * d;
-                *z * r
-            })
-            .sum();
         let beta = rz_new / rz;
         rz = rz_new;
         p.par_iter_mut()
