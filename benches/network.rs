@@ -11,7 +11,7 @@
 use std::time::Instant;
 
 use dustcake::cli::conductivity::read_bench_network;
-use dustcake::network::{Network, SolveOptions, Solver, solve};
+use dustcake::network::{Network, SolveOptions, Solver, lattice_network, solve};
 
 fn load(name: &str) -> (Network, f64) {
     let folder = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -19,40 +19,6 @@ fn load(name: &str) -> (Network, f64) {
         .join(name);
     let (network, reference) = read_bench_network(&folder).expect("shared/bench/network beside the repository");
     (network, reference.sigma_eff_s_per_m.expect("reference"))
-}
-
-/// The dense construction of shared/bench/network at n^3 nodes: lattice
-/// bonds present with probability 5/6 (mean coordination 5), log-normal
-/// conductances over about 2.4 decades, periodic sideways.
-fn generated(n: usize) -> Network {
-    use rand::{RngExt, SeedableRng};
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-    let index = |x: usize, y: usize, z: usize| ((y * n + z) * n + x) as u32;
-    let mut edges = Vec::with_capacity(3 * n * n * n);
-    for y in 0..n {
-        for z in 0..n {
-            for x in 0..n {
-                let mut bonds = vec![index((x + 1) % n, y, z), index(x, y, (z + 1) % n)];
-                if y + 1 < n {
-                    bonds.push(index(x, y + 1, z));
-                }
-                for other in bonds {
-                    if rng.random::<f64>() < 5.0 / 6.0 {
-                        edges.push((index(x, y, z), other, (rng.random::<f64>() * 5.5 - 2.75).exp()));
-                    }
-                }
-            }
-        }
-    }
-    Network {
-        nodes: n * n * n,
-        edges,
-        bottom: (0..n * n).map(|k| k as u32).collect(),
-        top: ((n - 1) * n * n..n * n * n).map(|k| k as u32).collect(),
-        conducting_depth_m: (n - 1) as f64 * 1e-5,
-        area_m2: (n * n) as f64 * 1e-10,
-        delta_v: 1.0,
-    }
 }
 
 fn time(network: &Network, solver: Solver, tolerance: f64, repeats: usize) -> (f64, f64, usize) {
@@ -102,7 +68,7 @@ fn main() {
     if quick {
         return;
     }
-    let big = generated(100);
+    let big = lattice_network(100, 5.0 / 6.0, 7);
     let (cg_seconds, cg_sigma, cg_iterations) = time(&big, Solver::ConjugateGradient, 1e-10, 1);
     println!("dense-1e6 (generated) cg     {cg_seconds:8.3} s  ({cg_iterations} iterations, sigma {cg_sigma:.10e})");
     // The direct solver is not asked for at 1e6; try it and report what happens.

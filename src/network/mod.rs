@@ -220,6 +220,42 @@ impl Network {
     }
 }
 
+/// A random lattice network after shared/bench/network's construction:
+/// nodes on an `n x n x n` grid (spacing 10 um), each lattice bond present
+/// with probability `bond_probability` (5/6 gives mean coordination 5),
+/// conductances log-normal over about 2.4 decades, periodic sideways, the
+/// bottom and top layers the electrodes.
+pub fn lattice_network(n: usize, bond_probability: f64, seed: u64) -> Network {
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let index = |x: usize, y: usize, z: usize| ((y * n + z) * n + x) as u32;
+    let mut edges = Vec::with_capacity(3 * n * n * n);
+    for y in 0..n {
+        for z in 0..n {
+            for x in 0..n {
+                let mut bonds = vec![index((x + 1) % n, y, z), index(x, y, (z + 1) % n)];
+                if y + 1 < n {
+                    bonds.push(index(x, y + 1, z));
+                }
+                for other in bonds {
+                    if rng.random::<f64>() < bond_probability {
+                        edges.push((index(x, y, z), other, (rng.random::<f64>() * 5.5 - 2.75).exp()));
+                    }
+                }
+            }
+        }
+    }
+    Network {
+        nodes: n * n * n,
+        edges,
+        bottom: (0..n * n).map(|k| k as u32).collect(),
+        top: ((n - 1) * n * n..n * n * n).map(|k| k as u32).collect(),
+        conducting_depth_m: (n - 1) as f64 * 1e-5,
+        area_m2: (n * n) as f64 * 1e-10,
+        delta_v: 1.0,
+    }
+}
+
 /// The reference figures a test network may carry.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Reference {

@@ -156,39 +156,8 @@ fn bad_conductances_and_nodes_are_errors() {
     ));
 }
 
-/// A random lattice network like shared/bench/network's: nodes on an
-/// n x n x n grid, each lattice bond present with probability 0.8,
-/// log-normal conductances, periodic sideways, bottom and top layers fixed.
 fn random_network(n: usize, seed: u64) -> Network {
-    use rand::{RngExt, SeedableRng};
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let index = |x: usize, y: usize, z: usize| ((y * n + z) * n + x) as u32;
-    let mut edges = Vec::new();
-    for y in 0..n {
-        for z in 0..n {
-            for x in 0..n {
-                let mut bonds = vec![index((x + 1) % n, y, z), index(x, y, (z + 1) % n)];
-                if y + 1 < n {
-                    bonds.push(index(x, y + 1, z));
-                }
-                for other in bonds {
-                    if rng.random::<f64>() < 0.8 {
-                        let g = (rng.random::<f64>() * 5.5 - 2.75).exp();
-                        edges.push((index(x, y, z), other, g));
-                    }
-                }
-            }
-        }
-    }
-    Network {
-        nodes: n * n * n,
-        edges,
-        bottom: (0..n * n).map(|k| k as u32).collect(),
-        top: ((n - 1) * n * n..n * n * n).map(|k| k as u32).collect(),
-        conducting_depth_m: (n - 1) as f64,
-        area_m2: (n * n) as f64,
-        delta_v: 1.0,
-    }
+    lattice_network(n, 0.8, seed)
 }
 
 #[test]
