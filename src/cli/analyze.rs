@@ -30,9 +30,9 @@ pub enum Normal {
     Z,
 }
 
-/// Arguments of `dustcake analyze`.
+/// Where a packing comes from, shared by `analyze` and `conductivity`.
 #[derive(Debug, Clone, Args)]
-pub struct AnalyzeArgs {
+pub struct PackingInput {
     /// A run folder written by `dustcake dem run`.
     #[arg(conflicts_with = "particles")]
     pub run: Option<PathBuf>,
@@ -54,6 +54,14 @@ pub struct AnalyzeArgs {
     /// Exponent of the modulus correction: 0.2 (impact, default) or 1/3 (static Hertz).
     #[arg(long, default_value_t = 0.2)]
     pub exponent: f64,
+}
+
+/// Arguments of `dustcake analyze`.
+#[derive(Debug, Clone, Args)]
+pub struct AnalyzeArgs {
+    /// The packing.
+    #[command(flatten)]
+    pub input: PackingInput,
     /// Columns per side of the local maps (a run under a non-uniform field).
     #[arg(long, default_value_t = 5)]
     pub cells: usize,
@@ -167,7 +175,7 @@ fn read_dump(text: &str, path: &Path) -> anyhow::Result<(Vec<[f64; 3]>, Vec<f64>
 }
 
 /// Loads the packing, the simulated modulus (if known) and the run's scene.
-pub fn load(args: &AnalyzeArgs) -> anyhow::Result<(Packing, Option<f64>, Option<crate::dem::DemScene>)> {
+pub fn load(args: &PackingInput) -> anyhow::Result<(Packing, Option<f64>, Option<crate::dem::DemScene>)> {
     if let Some(run) = &args.run {
         let record: toml::Value = toml::from_str(
             &std::fs::read_to_string(run.join("run.toml"))
@@ -232,12 +240,12 @@ pub const ROW_NOTE: &str = "in the particle file (particle k is data row k, line
 
 /// Runs `analyze`.
 pub fn run(args: &AnalyzeArgs, out: &mut impl Write) -> anyhow::Result<Outcome> {
-    let (packing, youngs_simulated, scene) = load(args)?;
+    let (packing, youngs_simulated, scene) = load(&args.input)?;
     packing.validate().context(ROW_NOTE)?;
     let d = packing.median_diameter();
     let structure = packing.structure(&Options::for_diameter(d))?;
-    let moduli = youngs_simulated.map(|sim| (sim, args.youngs_real));
-    let diameters = packing.contact_diameters(moduli, args.exponent);
+    let moduli = youngs_simulated.map(|sim| (sim, args.input.youngs_real));
+    let diameters = packing.contact_diameters(moduli, args.input.exponent);
     let mean_dc = if diameters.is_empty() {
         f64::NAN
     } else {

@@ -9,7 +9,7 @@ use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use serde_json::{Value, json};
 
-use super::analyze::{AnalyzeArgs, AnalyzeFormat, Normal};
+use super::analyze::{AnalyzeFormat, PackingInput};
 use super::{Outcome, write_atomically};
 use crate::network::{self, Conductance, Network, Reference, SolveOptions, Solver};
 use crate::units;
@@ -39,19 +39,11 @@ pub enum ConductanceChoice {
 /// Arguments of `dustcake conductivity`.
 #[derive(Debug, Clone, Args)]
 pub struct ConductivityArgs {
-    /// A run folder written by `dustcake dem run`.
-    pub run: Option<PathBuf>,
-    /// A particle file (CSV x,y,z,radius or a LIGGGHTS dump), with --box.
-    #[arg(long, value_name = "FILE", conflicts_with = "network")]
-    pub particles: Option<PathBuf>,
-    /// Periodic sides of a particle file, LX,LZ.
-    #[arg(long = "box", value_name = "LX,LZ")]
-    pub box_sides: Option<String>,
-    /// The plate-normal axis of a particle file.
-    #[arg(long, value_enum, default_value_t = Normal::Y)]
-    pub normal: Normal,
+    /// The packing (or --network).
+    #[command(flatten)]
+    pub input: PackingInput,
     /// A test network folder (meta.toml, electrodes.csv, edges.csv.gz), as in shared/bench/network.
-    #[arg(long, value_name = "DIR")]
+    #[arg(long, value_name = "DIR", conflicts_with = "particles")]
     pub network: Option<PathBuf>,
     /// Solver(s).
     #[arg(long, value_enum, default_value_t = SolverChoice::Direct)]
@@ -68,15 +60,6 @@ pub struct ConductivityArgs {
     /// Surface conductivity for Eq. 5.8 [S].
     #[arg(long, default_value_t = 0.0)]
     pub sigma_surface: f64,
-    /// Real Young's modulus for the contact-diameter correction.
-    #[arg(long, default_value_t = 6e10)]
-    pub youngs_real: f64,
-    /// Simulated Young's modulus of a particle file (a run folder records its own).
-    #[arg(long)]
-    pub youngs_simulated: Option<f64>,
-    /// Exponent of the modulus correction (0.2, or 1/3 for a static contact).
-    #[arg(long, default_value_t = 0.2)]
-    pub exponent: f64,
     /// Relative residual the iterative solvers must reach.
     #[arg(long, default_value_t = 1e-12)]
     pub tolerance: f64,
@@ -125,23 +108,9 @@ pub fn run(args: &ConductivityArgs, out: &mut impl Write) -> anyhow::Result<Outc
         let (net, reference) = read_bench_network(dir)?;
         (net, Some(reference), None)
     } else {
-        let (packing, youngs) = {
-            let analyze = AnalyzeArgs {
-                run: args.run.clone(),
-                particles: args.particles.clone(),
-                box_sides: args.box_sides.clone(),
-                normal: args.normal,
-                youngs_real: args.youngs_real,
-                youngs_simulated: args.youngs_simulated,
-                exponent: args.exponent,
-                cells: 5,
-                format: AnalyzeFormat::Json,
-            };
-            let (packing, youngs, _) = super::analyze::load(&analyze)?;
-            (packing, youngs)
-        };
+        let (packing, youngs, _) = super::analyze::load(&args.input)?;
         packing.validate().context(super::analyze::ROW_NOTE)?;
-        let correction = youngs.map_or(1.0, |sim| (sim / args.youngs_real).powf(args.exponent));
+        let correction = youngs.map_or(1.0, |sim| (sim / args.input.youngs_real).powf(args.input.exponent));
         let conductance = match args.conductance {
             ConductanceChoice::Contact => Conductance::Contact {
                 sigma_m: args.sigma_particle,
