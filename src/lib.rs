@@ -15,5 +15,6 @@ pub mod deposit;
 pub mod model;
 pub mod network;
 pub mod plot;
+pub mod store;
 pub mod tui;
 pub mod units;

@@ -177,29 +177,8 @@ fn read_dump(text: &str, path: &Path) -> anyhow::Result<(Vec<[f64; 3]>, Vec<f64>
 /// Loads the packing, the simulated modulus (if known) and the run's scene.
 pub fn load(args: &PackingInput) -> anyhow::Result<(Packing, Option<f64>, Option<crate::dem::DemScene>)> {
     if let Some(run) = &args.run {
-        let record: toml::Value = toml::from_str(
-            &std::fs::read_to_string(run.join("run.toml"))
-                .with_context(|| format!("'{}' is not a run folder (no run.toml)", run.display()))?,
-        )
-        .with_context(|| format!("'{}' has a damaged run.toml", run.display()))?;
-        let number = |key: &str| {
-            record
-                .get(key)
-                .and_then(toml::Value::as_float)
-                .with_context(|| format!("run.toml in '{}' has no {key}", run.display()))
-        };
-        let (positions, radii) = super::dem::read_particles(&run.join("particles.csv"))?;
-        let packing = Packing {
-            positions,
-            radii,
-            box_x_m: number("box_x_m")?,
-            box_z_m: number("box_z_m")?,
-        };
-        let scene = record
-            .get("scene")
-            .cloned()
-            .and_then(|v| v.try_into::<crate::dem::DemScene>().ok());
-        return Ok((packing, Some(number("youngs_modulus_sim_pa")?), scene));
+        let (manifest, packing) = crate::store::load_packing(run)?;
+        return Ok((packing, manifest.youngs_modulus_sim_pa, manifest.scene));
     }
     let Some(file) = &args.particles else {
         bail!("give a run folder or --particles FILE with --box LX,LZ");

@@ -6,14 +6,16 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+
 use std::time::Instant;
 
 use anyhow::{Context, bail};
 use clap::{Args, Subcommand, ValueEnum};
-use serde::Serialize;
 
 use super::Outcome;
+use crate::analysis::Packing;
 use crate::dem::{DemError, DemScene, FieldShape, HistorySample, Simulation, SizeDistribution};
+use crate::store;
 use crate::units;
 
 /// `dustcake dem ...`.
@@ -184,117 +186,6 @@ impl DemRunArgs {
     }
 }
 
-/// What `run.toml` records.
-#[derive(Debug, Clone, Serialize)]
-pub struct RunRecord {
-    /// Layout version of the run folder.
-    pub schema: u32,
-    /// settled, not-settled, cancelled, steps-done or failed.
-    pub status: String,
-    /// Why it failed, if it did.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub error: Option<String>,
-    /// dustcake version that made it.
-    pub code_version: String,
-    /// Random seed.
-    pub seed: u64,
-    /// Simulated time [s].
-    pub simulated_time_s: f64,
-    /// Steps taken.
-    pub steps: u64,
-    /// Time step [s].
-    pub time_step_s: f64,
-    /// Wall-clock time of the stepping [s].
-    pub wall_time_s: f64,
-    /// Particles times steps per wall second.
-    pub particle_steps_per_second: f64,
-    /// Worker threads.
-    pub threads: usize,
-    /// Periodic side along x [m].
-    pub box_x_m: f64,
-    /// Periodic side along z [m].
-    pub box_z_m: f64,
-    /// The simulated Young's modulus [Pa], for the contact-diameter correction.
-    pub youngs_modulus_sim_pa: f64,
-    /// Neighbour-list builds.
-    pub neighbour_builds: u64,
-    /// The scene.
-    pub scene: DemScene,
-}
-
-/// Writes the run folder: aside, then renamed to `out`.
-pub fn write_run(out: &Path, record: &RunRecord, sim: &Simulation, history: &[HistorySample]) -> anyhow::Result<()> {
-    let parent = match out.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    let name = out
-        .file_name()
-        .with_context(|| format!("'{}' is not a folder name", out.display()))?
-        .to_string_lossy()
-        .to_string();
-    let aside = parent.join(format!(".{name}.partial-{}", std::process::id()));
-    if aside.exists() {
-        std::fs::remove_dir_all(&aside).with_context(|| format!("cannot clear '{}'", aside.display()))?;
-    }
-    std::fs::create_dir_all(&aside).with_context(|| format!("cannot create '{}'", aside.display()))?;
-    let written = (|| -> anyhow::Result<()> {
-        std::fs::write(aside.join("run.toml"), toml::to_string(record)?)?;
-        let p = &sim.particles;
-        let mut particles = String::from("id,x,y,z,radius,vx,vy,vz\n");
-        let mut buffer = ryu::Buffer::new();
-        for i in 0..p.len() {
-            particles.push_str(&i.to_string());
-            for value in [
-                p.position[i][0],
-                p.position[i][1],
-                p.position[i][2],
-                p.radius[i],
-                p.velocity[i][0],
-                p.velocity[i][1],
-                p.velocity[i][2],
-            ] {
-                particles.push(',');
-                particles.push_str(buffer.format(value));
-            }
-            particles.push('\n');
-        }
-        std::fs::write(aside.join("particles.csv"), particles)?;
-        let mut contacts = String::from("i,j,overlap_m,normal_force_n,tangential_force_n\n");
-        for c in sim.contacts() {
-            contacts.push_str(&format!(
-                "{},{},{},{},{}\n",
-                c.i,
-                c.j,
-                buffer.format(c.overlap_m),
-                ryu::Buffer::new().format(c.normal_force_n),
-                ryu::Buffer::new().format(c.tangential_force_n)
-            ));
-        }
-        std::fs::write(aside.join("contacts.csv"), contacts)?;
-        let mut lines = String::from("time_s,kinetic_energy_j,max_speed_m_per_s,deposited\n");
-        for h in history {
-            lines.push_str(&format!(
-                "{},{},{},{}\n",
-                ryu::Buffer::new().format(h.time_s),
-                ryu::Buffer::new().format(h.kinetic_energy_j),
-                ryu::Buffer::new().format(h.max_speed_m_per_s),
-                h.deposited
-            ));
-        }
-        std::fs::write(aside.join("history.csv"), lines)?;
-        Ok(())
-    })();
-    if let Err(error) = written {
-        let _ = std::fs::remove_dir_all(&aside);
-        return Err(error.context(format!("cannot write the run to '{}'", out.display())));
-    }
-    std::fs::rename(&aside, out).with_context(|| {
-        let _ = std::fs::remove_dir_all(&aside);
-        format!("cannot move the run into '{}'", out.display())
-    })
-}
-
 /// Reads `x,y,z,radius` columns (by header name) of a particle CSV.
 pub fn read_particles(path: &Path) -> anyhow::Result<(Vec<[f64; 3]>, Vec<f64>)> {
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read particles '{}'", path.display()))?;
@@ -353,28 +244,143 @@ pub fn run(command: &DemCommand, out: &mut impl Write) -> anyhow::Result<Outcome
     }
 }
 
-fn run_one(args: &DemRunArgs, out: &mut impl Write) -> anyhow::Result<Outcome> {
-    let scene = args.scene()?;
-    if args.out.exists() {
-        bail!(
-            "the output folder '{}' exists already; choose another or remove it",
-            args.out.display()
-        );
-    }
-    let threads = args
-        .threads
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+/// A finished simulation and how it ended.
+pub struct Executed {
+    /// The simulation in its final state.
+    pub sim: Simulation,
+    /// settled, not-settled, cancelled, steps-done or failed.
+    pub status: String,
+    /// Why it failed, if it did.
+    pub error: Option<String>,
+    /// Samples every 2000 steps.
+    pub history: Vec<HistorySample>,
+    /// Wall time of the stepping [s].
+    pub wall_s: f64,
+    /// Worker threads.
+    pub threads: usize,
+}
+
+/// Runs `scene` (from `initial` particles at rest, or its random
+/// arrangement) on `threads` workers until it ends; `progress` sees every
+/// report. An unstable run ends as failed, with its reason.
+pub fn execute(
+    scene: &DemScene,
+    initial: Option<(Vec<[f64; 3]>, Vec<f64>)>,
+    steps: Option<u64>,
+    threads: usize,
+    cancel: &AtomicBool,
+    progress: &mut (dyn FnMut(&crate::dem::Progress) + Send),
+) -> anyhow::Result<Executed> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .context("cannot start the worker threads")?;
-    let cancel = Arc::new(AtomicBool::new(false));
-    {
-        let cancel = Arc::clone(&cancel);
-        // A second Ctrl-C while writing is ignored: the folder is renamed whole or not at all.
-        let _ = ctrlc::set_handler(move || cancel.store(true, Ordering::SeqCst));
+    pool.install(|| -> anyhow::Result<Executed> {
+        let mut sim = match initial {
+            Some((positions, radii)) => Simulation::from_arrangement(scene.clone(), positions, radii)?,
+            None => Simulation::new(scene.clone())?,
+        };
+        let mut history = Vec::new();
+        let start = Instant::now();
+        let result = sim.run(steps, 2000, cancel, progress, &mut history);
+        let wall_s = start.elapsed().as_secs_f64();
+        let (status, error) = match result {
+            Ok(status) => (status.name().to_string(), None),
+            Err(DemError::Unstable { .. }) | Err(DemError::TimeStepTooLarge { .. }) => {
+                ("failed".to_string(), result.err().map(|e| e.to_string()))
+            }
+            Err(other) => return Err(other.into()),
+        };
+        Ok(Executed {
+            sim,
+            status,
+            error,
+            history,
+            wall_s,
+            threads,
+        })
+    })
+}
+
+/// The stored form of a finished simulation: the manifest (with its
+/// measurements derived, unless the run was cancelled or failed) and files.
+pub fn to_stored(id: &str, run: &Executed) -> (store::Manifest, store::RunFiles) {
+    let sim = &run.sim;
+    let p = &sim.particles;
+    let particles = p.len();
+    let (measurements, measurement_error) = match run.status.as_str() {
+        "settled" | "not-settled" | "steps-done" => {
+            let packing = Packing {
+                positions: p.position.clone(),
+                radii: p.radius.clone(),
+                box_x_m: sim.constants.side_x_m,
+                box_z_m: sim.constants.side_z_m,
+            };
+            match store::measure(&packing, Some(sim.scene.material.youngs_modulus_pa)) {
+                Ok(m) => (Some(m), None),
+                Err(e) => (None, Some(e.to_string())),
+            }
+        }
+        other => (None, Some(format!("the run is {other}"))),
+    };
+    let manifest = store::Manifest {
+        schema: store::SCHEMA,
+        id: id.to_string(),
+        status: run.status.clone(),
+        error: run.error.clone(),
+        source: store::Source::Dustcake,
+        code_version: store::code_version(),
+        created: store::now_rfc3339(),
+        seed: Some(sim.scene.seed),
+        diameter_m: sim.scene.sizes.median_m(),
+        field_v_per_m: sim.scene.field.field_v_per_m,
+        particles,
+        box_x_m: sim.constants.side_x_m,
+        box_z_m: sim.constants.side_z_m,
+        youngs_modulus_sim_pa: Some(sim.scene.material.youngs_modulus_pa),
+        steps: sim.steps,
+        simulated_time_s: sim.time_s,
+        time_step_s: sim.dt(),
+        wall_time_s: run.wall_s,
+        cpu_time_s: run.wall_s * run.threads as f64,
+        particle_steps_per_second: particles as f64 * sim.steps as f64 / run.wall_s.max(1e-9),
+        threads: run.threads,
+        neighbour_builds: sim.neighbours.builds,
+        measurement_error,
+        measurements,
+        files: Default::default(),
+        scene: Some(sim.scene.clone()),
+    };
+    let mut buffer = ryu::Buffer::new();
+    let mut contacts = String::from("i,j,overlap_m,normal_force_n,tangential_force_n\n");
+    for c in sim.contacts() {
+        contacts.push_str(&format!("{},{},", c.i, c.j));
+        contacts.push_str(buffer.format(c.overlap_m));
+        contacts.push(',');
+        contacts.push_str(buffer.format(c.normal_force_n));
+        contacts.push(',');
+        contacts.push_str(buffer.format(c.tangential_force_n));
+        contacts.push('\n');
     }
-    let bar = if args.quiet {
+    let mut history = String::from("time_s,kinetic_energy_j,max_speed_m_per_s,deposited\n");
+    for h in &run.history {
+        for value in [h.time_s, h.kinetic_energy_j, h.max_speed_m_per_s] {
+            history.push_str(buffer.format(value));
+            history.push(',');
+        }
+        history.push_str(&format!("{}\n", h.deposited));
+    }
+    let files = store::RunFiles {
+        particles_csv: store::format_particles(&p.position, &p.radius, &p.velocity),
+        contacts_csv: contacts,
+        history_csv: history,
+    };
+    (manifest, files)
+}
+
+/// A progress bar of a DEM run, or a hidden one.
+pub fn run_bar(quiet: bool) -> indicatif::ProgressBar {
+    let bar = if quiet {
         indicatif::ProgressBar::hidden()
     } else {
         indicatif::ProgressBar::new(1000)
@@ -383,66 +389,84 @@ fn run_one(args: &DemRunArgs, out: &mut impl Write) -> anyhow::Result<Outcome> {
         indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] eta {eta} {msg}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    let particles = scene.particles;
+    bar
+}
+
+/// Shows a run's progress on its bar.
+pub fn show_progress(bar: &indicatif::ProgressBar, p: &crate::dem::Progress) {
+    bar.set_position((1000.0 * p.expected_fraction) as u64);
+    bar.set_message(format!(
+        "t = {:.3e} s, {}/{} deposited, KE {:.2e} J, v_max {:.2e} m/s",
+        p.simulated_time_s, p.deposited, p.particles, p.kinetic_energy_j, p.max_speed_m_per_s
+    ));
+}
+
+/// A cancellation flag set by Ctrl-C.
+pub fn cancel_on_ctrl_c() -> Arc<AtomicBool> {
+    let cancel = Arc::new(AtomicBool::new(false));
+    let flag = Arc::clone(&cancel);
+    // A second Ctrl-C while writing is ignored: the folder is renamed whole or not at all.
+    let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
+    cancel
+}
+
+/// The default worker count: every core.
+pub fn all_cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+/// Splits `--out DIR` into the store root and the run id.
+pub fn root_and_id(out: &Path) -> anyhow::Result<(PathBuf, String)> {
+    let root = match out.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let id = out
+        .file_name()
+        .with_context(|| format!("'{}' is not a folder name", out.display()))?
+        .to_string_lossy()
+        .to_string();
+    if !store::valid_id(&id) {
+        bail!("the output folder's name '{id}' cannot name a run: use letters, digits, '-', '_' and '.'");
+    }
+    Ok((root, id))
+}
+
+fn run_one(args: &DemRunArgs, out: &mut impl Write) -> anyhow::Result<Outcome> {
+    let scene = args.scene()?;
+    if args.out.exists() {
+        bail!(
+            "the output folder '{}' exists already; choose another or remove it",
+            args.out.display()
+        );
+    }
+    let (root, id) = root_and_id(&args.out)?;
+    let threads = args.threads.unwrap_or_else(all_cores);
+    let cancel = cancel_on_ctrl_c();
+    let bar = run_bar(args.quiet);
     let initial = args.initial.as_deref().map(read_particles).transpose()?;
-    let (sim, status, error, history, wall) = pool.install(|| -> anyhow::Result<_> {
-        let mut sim = match initial {
-            Some((positions, radii)) => Simulation::from_arrangement(scene.clone(), positions, radii)?,
-            None => Simulation::new(scene.clone())?,
-        };
-        let mut history = Vec::new();
-        let start = Instant::now();
-        let mut progress = |p: &crate::dem::Progress| {
-            bar.set_position((1000.0 * p.expected_fraction) as u64);
-            bar.set_message(format!(
-                "t = {:.3e} s, {}/{} deposited, KE {:.2e} J, v_max {:.2e} m/s",
-                p.simulated_time_s, p.deposited, p.particles, p.kinetic_energy_j, p.max_speed_m_per_s
-            ));
-        };
-        let result = sim.run(args.steps, 2000, &cancel, &mut progress, &mut history);
-        let wall = start.elapsed().as_secs_f64();
-        let (status, error) = match result {
-            Ok(status) => (status.name().to_string(), None),
-            Err(DemError::Unstable { .. }) | Err(DemError::TimeStepTooLarge { .. }) => {
-                ("failed".to_string(), result.err().map(|e| e.to_string()))
-            }
-            Err(other) => return Err(other.into()),
-        };
-        Ok((sim, status, error, history, wall))
+    let run = execute(&scene, initial, args.steps, threads, &cancel, &mut |p| {
+        show_progress(&bar, p)
     })?;
     bar.finish_and_clear();
-    let record = RunRecord {
-        schema: 1,
-        status: status.clone(),
-        error: error.clone(),
-        code_version: env!("CARGO_PKG_VERSION").to_string(),
-        seed: sim.scene.seed,
-        simulated_time_s: sim.time_s,
-        steps: sim.steps,
-        time_step_s: sim.dt(),
-        wall_time_s: wall,
-        particle_steps_per_second: particles as f64 * sim.steps as f64 / wall.max(1e-9),
-        threads,
-        box_x_m: sim.constants.side_x_m,
-        box_z_m: sim.constants.side_z_m,
-        youngs_modulus_sim_pa: sim.scene.material.youngs_modulus_pa,
-        neighbour_builds: sim.neighbours.builds,
-        scene: sim.scene.clone(),
-    };
-    write_run(&args.out, &record, &sim, &history)?;
+    let (manifest, files) = to_stored(&id, &run);
+    store::write_run(&root, &manifest, &files, false)?;
     writeln!(
         out,
         "{}{} after {} steps ({:.4e} s simulated) in {:.2} s wall, {:.3e} particle-steps/s on {} threads; wrote {}",
-        status,
-        error.as_deref().map(|e| format!(" ({e})")).unwrap_or_default(),
-        sim.steps,
-        sim.time_s,
-        wall,
-        record.particle_steps_per_second,
+        run.status,
+        run.error.as_deref().map(|e| format!(" ({e})")).unwrap_or_default(),
+        run.sim.steps,
+        run.sim.time_s,
+        run.wall_s,
+        manifest.particle_steps_per_second,
         threads,
         args.out.display()
     )?;
-    Ok(match status.as_str() {
+    if let Some(reason) = &manifest.measurement_error {
+        eprintln!("dustcake: no measurements stored: {reason}");
+    }
+    Ok(match run.status.as_str() {
         "settled" | "steps-done" => Outcome::Complete,
         _ => Outcome::Partial,
     })

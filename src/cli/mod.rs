@@ -7,6 +7,7 @@ pub mod conductivity;
 pub mod decay;
 pub mod dem;
 pub mod predict;
+pub mod sweep;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
@@ -41,6 +42,8 @@ pub enum Command {
     /// Discrete element simulation of dust-cake formation (Chapters 3-4).
     #[command(subcommand)]
     Dem(dem::DemCommand),
+    /// Run a sweep preset's grid of DEM scenes into the run store (resumable).
+    Sweep(sweep::SweepArgs),
 }
 
 /// Arguments of `dustcake tui`.
@@ -113,6 +116,7 @@ pub fn run(cli: Cli, out: &mut impl Write) -> anyhow::Result<Outcome> {
         Some(Command::Decay(args)) => decay::run(&args, out),
         Some(Command::Tui(args)) => run_tui(&args),
         Some(Command::Dem(command)) => dem::run(&command, out),
+        Some(Command::Sweep(args)) => sweep::run(&args, out),
         Some(Command::Analyze(args)) => analyze::run(&args, out),
         Some(Command::Conductivity(args)) => conductivity::run(&args, out),
         None => {

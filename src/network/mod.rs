@@ -126,9 +126,21 @@ impl Network {
         conductance: Conductance,
         correction: f64,
     ) -> Result<PackingNetwork, NetworkError> {
+        // The thesis drops the top 10 % of the packing (physics.md section 4).
+        Network::from_packing_below(packing, conductance, correction, 0.9 * packing.height())
+    }
+
+    /// The network of the packing below the plane `plane_m` above the plate:
+    /// particles cut by the plane form the top electrode, those wholly above
+    /// it are left out. This measures sigma_eff at a chosen depth.
+    pub fn from_packing_below(
+        packing: &Packing,
+        conductance: Conductance,
+        correction: f64,
+        plane_m: f64,
+    ) -> Result<PackingNetwork, NetworkError> {
         let n = packing.positions.len();
-        let height = packing.height();
-        let plane = 0.9 * height;
+        let plane = plane_m;
         let mut bottom = Vec::new();
         let mut top = Vec::new();
         let mut keep = vec![true; n];
