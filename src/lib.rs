@@ -9,6 +9,7 @@
 //! [`units`] and never get imported by the physics rooms.
 
 pub mod analysis;
+pub mod calibrate;
 pub mod cli;
 pub mod dem;
 pub mod deposit;

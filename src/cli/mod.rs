@@ -3,10 +3,12 @@
 //! standard error with exit status 2; a closed pipe is success.
 
 pub mod analyze;
+pub mod calibrate;
 pub mod conductivity;
 pub mod decay;
 pub mod dem;
 pub mod predict;
+pub mod runs;
 pub mod sweep;
 
 use anyhow::Context;
@@ -42,6 +44,11 @@ pub enum Command {
     /// Discrete element simulation of dust-cake formation (Chapters 3-4).
     #[command(subcommand)]
     Dem(dem::DemCommand),
+    /// The run store: list, show, verify, rerun, rm, import.
+    #[command(subcommand)]
+    Runs(runs::RunsCommand),
+    /// Refit every reduced-model coefficient to the stored runs (argmin), with parity plots.
+    Calibrate(calibrate::CalibrateArgs),
     /// Run a sweep preset's grid of DEM scenes into the run store (resumable).
     Sweep(sweep::SweepArgs),
 }
@@ -117,6 +124,8 @@ pub fn run(cli: Cli, out: &mut impl Write) -> anyhow::Result<Outcome> {
         Some(Command::Tui(args)) => run_tui(&args),
         Some(Command::Dem(command)) => dem::run(&command, out),
         Some(Command::Sweep(args)) => sweep::run(&args, out),
+        Some(Command::Runs(command)) => runs::run(&command, out),
+        Some(Command::Calibrate(args)) => calibrate::run(&args, out),
         Some(Command::Analyze(args)) => analyze::run(&args, out),
         Some(Command::Conductivity(args)) => conductivity::run(&args, out),
         None => {

@@ -431,6 +431,112 @@ pub fn conductivity_svg(
     Ok(svg)
 }
 
+/// A parity plot (the thesis's Figures 6.5, 6.7, 6.10, 6.14, 6.16, 6.19):
+/// predicted against measured for the refitted and the thesis coefficients,
+/// with the identity and +-10 % lines. `points` are (measured, refit,
+/// thesis); `log` draws both axes in decades (values must be positive).
+pub fn parity_svg(title: &str, quantity: &str, points: &[(f64, f64, f64)], log: bool) -> Result<String, PlotError> {
+    let finite: Vec<(f64, f64, f64)> = points
+        .iter()
+        .copied()
+        .filter(|p| p.0.is_finite() && (!log || p.0 > 0.0))
+        .collect();
+    if finite.is_empty() {
+        return Err(PlotError::Empty);
+    }
+    let map = |v: f64| if log { v.log10() } else { v };
+    let usable = |v: f64| v.is_finite() && (!log || v > 0.0);
+    let values: Vec<f64> = finite
+        .iter()
+        .flat_map(|p| [p.0, p.1, p.2])
+        .filter(|v| usable(*v))
+        .map(map)
+        .collect();
+    let (low, high) = values
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &v| (l.min(v), h.max(v)));
+    let pad = if log { 0.1 } else { 0.05 * (high - low).max(1e-12) };
+    let (low, high) = (low - pad, high + pad);
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (760, 700)).into_drawing_area();
+        root.fill(&WHITE).map_err(backend)?;
+        let label = |v: &f64| {
+            if log {
+                format!("{:.2e}", 10f64.powf(*v))
+            } else {
+                format!("{v:.3}")
+            }
+        };
+        let mut chart = ChartBuilder::on(&root)
+            .margin(16)
+            .caption(title, ("sans-serif", 16))
+            .x_label_area_size(48)
+            .y_label_area_size(80)
+            .build_cartesian_2d(low..high, low..high)
+            .map_err(backend)?;
+        chart
+            .configure_mesh()
+            .x_desc(format!("measured {quantity}"))
+            .y_desc(format!("predicted {quantity}"))
+            .x_label_formatter(&label)
+            .y_label_formatter(&label)
+            .draw()
+            .map_err(backend)?;
+        let grey = RGBColor(120, 120, 120);
+        let line = |factor: f64| -> Vec<(f64, f64)> {
+            (0..=50)
+                .map(|k| {
+                    let x = low + (high - low) * k as f64 / 50.0;
+                    let y = if log { x + factor.log10() } else { x * factor };
+                    (x, y)
+                })
+                .collect()
+        };
+        chart
+            .draw_series(LineSeries::new(line(1.0), grey.stroke_width(1)))
+            .map_err(backend)?
+            .label("predicted = measured")
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], grey));
+        for factor in [0.9, 1.1] {
+            chart
+                .draw_series(DashedLineSeries::new(line(factor), 6, 4, grey.stroke_width(1)))
+                .map_err(backend)?;
+        }
+        let blue = RGBColor(31, 119, 180);
+        let orange = RGBColor(230, 120, 0);
+        chart
+            .draw_series(
+                finite
+                    .iter()
+                    .filter(|p| usable(p.2))
+                    .map(|p| Cross::new((map(p.0), map(p.2)), 4, orange.stroke_width(1))),
+            )
+            .map_err(backend)?
+            .label("thesis coefficients")
+            .legend(move |(x, y)| Cross::new((x + 10, y), 4, orange));
+        chart
+            .draw_series(
+                finite
+                    .iter()
+                    .filter(|p| usable(p.1))
+                    .map(|p| Circle::new((map(p.0), map(p.1)), 4, blue.filled())),
+            )
+            .map_err(backend)?
+            .label("refitted coefficients")
+            .legend(move |(x, y)| Circle::new((x + 10, y), 4, blue.filled()));
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .background_style(WHITE.mix(0.9))
+            .border_style(grey)
+            .draw()
+            .map_err(backend)?;
+        root.present().map_err(backend)?;
+    }
+    Ok(svg)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -483,5 +589,32 @@ mod tests {
     #[test]
     fn nothing_to_plot_is_an_error() {
         assert_eq!(decay_svg(&Scene::default(), &[]), Err(PlotError::Empty));
+    }
+
+    #[test]
+    fn a_parity_plot_has_both_series_the_identity_and_the_ten_percent_lines() {
+        let points = [(0.2, 0.21, 0.3), (0.4, 0.39, 0.35), (0.6, 0.6, 0.55)];
+        for log in [false, true] {
+            let svg = parity_svg("Eq. 6.8", "packing fraction", &points, log).expect("draws");
+            let doc = roxmltree::Document::parse(&svg).expect("well-formed SVG");
+            let texts: Vec<String> = doc
+                .descendants()
+                .filter(|n| n.has_tag_name("text"))
+                .filter_map(|n| n.text().map(|t| t.trim().to_string()))
+                .collect();
+            for label in [
+                "Eq. 6.8",
+                "measured packing fraction",
+                "predicted packing fraction",
+                "thesis coefficients",
+                "refitted coefficients",
+                "predicted = measured",
+            ] {
+                assert!(texts.iter().any(|t| t == label), "{label} missing: {texts:?}");
+            }
+            let circles = doc.descendants().filter(|n| n.has_tag_name("circle")).count();
+            assert!(circles >= 3, "one dot per refitted point");
+        }
+        assert_eq!(parity_svg("t", "q", &[], false), Err(PlotError::Empty));
     }
 }

@@ -122,10 +122,7 @@ pub fn measure(packing: &Packing, youngs_simulated_pa: Option<f64>) -> Result<Me
     // over bins below the uneven top layer (depth > 1 d) and above the plate
     // layer (centre more than 2 d above the plate), as the core is chosen.
     let (mut sw, mut sx, mut sy, mut sxx, mut sxy, mut used) = (0.0, 0.0, 0.0, 0.0, 0.0, 0);
-    for ((&depth, &dc), &n) in by_depth.depth_m.iter().zip(&by_depth.value).zip(&by_depth.count) {
-        if depth < d || height - depth < 2.0 * d || n < MIN_BIN_CONTACTS {
-            continue;
-        }
+    for (depth, dc, n) in surface_bins(&by_depth, height, d) {
         let (w, x) = (n as f64, depth / d);
         sw += w;
         sx += w * x;
@@ -189,6 +186,25 @@ pub fn measure(packing: &Packing, youngs_simulated_pa: Option<f64>) -> Result<Me
         sigma_eff_by_depth: sigma_by_depth,
         backbone_fraction: backbone,
     })
+}
+
+/// The depth bins the surface fit uses: below the uneven top layer (depth
+/// over 1 d), centred more than 2 d above the plate, with at least
+/// [`MIN_BIN_CONTACTS`] contacts. Yields (depth [m], mean d_c [m], contacts).
+fn surface_bins(series: &DepthSeries, height: f64, d: f64) -> impl Iterator<Item = (f64, f64, usize)> + '_ {
+    series
+        .depth_m
+        .iter()
+        .zip(&series.value)
+        .zip(&series.count)
+        .map(|((&depth, &dc), &n)| (depth, dc, n))
+        .filter(move |&(depth, _, n)| depth >= d && height - depth >= 2.0 * d && n >= MIN_BIN_CONTACTS)
+}
+
+/// The (depth [m], mean contact diameter [m]) bins a run's surface value
+/// and depth slope were fitted on: the data of Eq. 6.19.
+pub fn surface_fit_bins(m: &Measurements) -> impl Iterator<Item = (f64, f64)> + '_ {
+    surface_bins(&m.contact_diameter_by_depth, m.height_m, m.diameter_m).map(|(h, dc, _)| (h, dc))
 }
 
 /// The first measurement that differs between `a` and `b` by more than

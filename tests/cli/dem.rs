@@ -9,6 +9,16 @@ fn read(path: &std::path::Path) -> String {
     std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
+/// A gzip-compressed file of a run, decompressed.
+fn read_gz(path: &std::path::Path) -> String {
+    use std::io::Read;
+    let mut text = String::new();
+    flate2::read::GzDecoder::new(std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display())))
+        .read_to_string(&mut text)
+        .expect("a whole gzip file");
+    text
+}
+
 #[test]
 fn a_fixed_step_run_writes_the_documented_folder() {
     let dir = tempfile::tempdir().unwrap();
@@ -36,6 +46,8 @@ fn a_fixed_step_run_writes_the_documented_folder() {
     let record: toml::Value = toml::from_str(&read(&run.join("run.toml"))).unwrap();
     assert_eq!(record["status"].as_str(), Some("steps-done"));
     assert_eq!(record["steps"].as_integer(), Some(300));
+    assert_eq!(record["schema"].as_integer(), Some(2));
+    assert_eq!(record["source"].as_str(), Some("dustcake"));
     assert_eq!(record["seed"].as_integer(), Some(1));
     assert!(record["particle_steps_per_second"].as_float().unwrap() > 0.0);
     // Box side 15 d = 150 um by default.
@@ -43,14 +55,14 @@ fn a_fixed_step_run_writes_the_documented_folder() {
     assert!(rel(record["box_z_m"].as_float().unwrap(), 1.5e-4) < 1e-12);
     assert!(record["code_version"].as_str().is_some() && record["wall_time_s"].as_float().is_some());
     assert_eq!(record["scene"]["particles"].as_integer(), Some(80));
-    let particles = read(&run.join("particles.csv"));
+    let particles = read_gz(&run.join("particles.csv.gz"));
     assert_eq!(particles.lines().next(), Some("id,x,y,z,radius,vx,vy,vz"));
     assert_eq!(particles.lines().count(), 81);
     assert_eq!(
-        read(&run.join("contacts.csv")).lines().next(),
+        read_gz(&run.join("contacts.csv.gz")).lines().next(),
         Some("i,j,overlap_m,normal_force_n,tangential_force_n")
     );
-    assert!(read(&run.join("history.csv")).starts_with("time_s,kinetic_energy_j,max_speed_m_per_s,deposited"));
+    assert!(read_gz(&run.join("history.csv.gz")).starts_with("time_s,kinetic_energy_j,max_speed_m_per_s,deposited"));
     let leftovers: Vec<_> = std::fs::read_dir(dir.path())
         .unwrap()
         .map(|e| e.unwrap().file_name())
@@ -79,8 +91,8 @@ fn the_same_seed_reruns_bit_identically_and_the_initial_file_is_used() {
         .ok();
     }
     assert_eq!(
-        read(&dir.path().join("a/particles.csv")),
-        read(&dir.path().join("b/particles.csv"))
+        read_gz(&dir.path().join("a/particles.csv.gz")),
+        read_gz(&dir.path().join("b/particles.csv.gz"))
     );
     // Two particles from a file, at rest: exactly them.
     std::fs::write(
@@ -103,7 +115,7 @@ fn the_same_seed_reruns_bit_identically_and_the_initial_file_is_used() {
         ],
     )
     .ok();
-    assert_eq!(read(&dir.path().join("c/particles.csv")).lines().count(), 3);
+    assert_eq!(read_gz(&dir.path().join("c/particles.csv.gz")).lines().count(), 3);
 }
 
 #[test]
@@ -130,7 +142,7 @@ fn ctrl_c_cancels_and_leaves_a_whole_folder_marked_cancelled() {
     assert_eq!(status.code(), Some(1), "a cancelled run is not a success");
     let record: toml::Value = toml::from_str(&read(&dir.path().join("run/run.toml"))).unwrap();
     assert_eq!(record["status"].as_str(), Some("cancelled"));
-    assert_eq!(read(&dir.path().join("run/particles.csv")).lines().count(), 2001);
+    assert_eq!(read_gz(&dir.path().join("run/particles.csv.gz")).lines().count(), 2001);
     let names: Vec<String> = std::fs::read_dir(dir.path())
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
