@@ -217,8 +217,10 @@ impl Transform {
 /// One data point: inputs and the measured value.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Sample {
-    /// Run id.
+    /// Run id (with the depth for Eq. 6.19's points).
     pub id: String,
+    /// The run it comes from: cross-validation leaves out a run at a time.
+    pub run: String,
     /// Inputs: (d, E, H*) or (rho, 0, 0) for Eq. 6.9.
     pub x: [f64; 3],
     /// Measured value.
@@ -355,9 +357,9 @@ pub struct FitReport {
     pub parameters: Vec<Parameter>,
     /// Metrics of the refitted coefficients.
     pub metrics: Metrics,
-    /// Leave-one-out: the rms residual (fit space) of each point predicted by a fit without it.
+    /// Leave-one-run-out: the rms residual (fit space) of each point predicted by a fit without its run.
     pub cv_rms_fit_space: f64,
-    /// Leave-one-out: the largest relative error of a left-out point.
+    /// Leave-one-run-out: the largest relative error of a left-out point.
     pub cv_max_relative_error: f64,
     /// Metrics of the thesis coefficients on the same data.
     pub thesis: Metrics,
@@ -414,7 +416,7 @@ pub struct FitOptions {
     pub max_iters: u64,
     /// Seed of the perturbations.
     pub seed: u64,
-    /// Leave-one-out cross-validation.
+    /// Leave-one-run-out cross-validation.
     pub cross_validate: bool,
 }
 
@@ -620,22 +622,28 @@ fn run_fit(
         .collect();
     let predicted: Vec<f64> = samples.iter().map(|s| (spec.predict)(&external, &s.x)).collect();
     let reference: Vec<f64> = samples.iter().map(|s| (spec.reference)(&s.x)).collect();
-    // Leave-one-out: refit without each point from the optimum, predict it.
-    let (mut cv_sum, mut cv_max) = (0.0, 0.0f64);
-    if options.cross_validate && samples.len() > p + 1 {
-        for k in 0..samples.len() {
-            let rest: Vec<Sample> = samples
-                .iter()
-                .enumerate()
-                .filter(|(i, _)| *i != k)
-                .map(|(_, s)| s.clone())
-                .collect();
+    // Leave-one-run-out: refit without each run's points from the optimum,
+    // predict them. (Eq. 6.19's points of one run share its d_c0 and are not
+    // independent, so a run is left out whole; the other relations have one
+    // point per run, and this is leave-one-out.)
+    let (mut cv_sum, mut cv_max, mut cv_n) = (0.0, 0.0f64, 0usize);
+    let mut runs: Vec<&str> = samples.iter().map(|s| s.run.as_str()).collect();
+    runs.dedup();
+    if options.cross_validate && runs.len() > 2 {
+        for run in runs {
+            let rest: Vec<Sample> = samples.iter().filter(|s| s.run != run).cloned().collect();
+            if rest.len() <= p {
+                continue;
+            }
             let solved = solve_from(make(spec, &rest), best.internal.clone(), options.max_iters);
             let params = make(spec, &rest).external(&solved.internal);
-            let prediction = (spec.predict)(&params, &samples[k].x);
-            cv_sum += spec.space.residual(prediction, samples[k].y).powi(2);
-            let relative = (prediction / samples[k].y - 1.0).abs();
-            cv_max = cv_max.max(if relative.is_finite() { relative } else { f64::INFINITY });
+            for left_out in samples.iter().filter(|s| s.run == run) {
+                let prediction = (spec.predict)(&params, &left_out.x);
+                cv_sum += spec.space.residual(prediction, left_out.y).powi(2);
+                cv_n += 1;
+                let relative = (prediction / left_out.y - 1.0).abs();
+                cv_max = cv_max.max(if relative.is_finite() { relative } else { f64::INFINITY });
+            }
         }
     }
     let report = FitReport {
@@ -657,12 +665,12 @@ fn run_fit(
         iterations: best.iterations,
         parameters,
         metrics: metrics(samples, &predicted, spec.space),
-        cv_rms_fit_space: if options.cross_validate {
-            (cv_sum / samples.len() as f64).sqrt()
+        cv_rms_fit_space: if cv_n > 0 {
+            (cv_sum / cv_n as f64).sqrt()
         } else {
             f64::NAN
         },
-        cv_max_relative_error: if options.cross_validate { cv_max } else { f64::NAN },
+        cv_max_relative_error: if cv_n > 0 { cv_max } else { f64::NAN },
         thesis: metrics(samples, &reference, spec.space),
         thesis_reported_r2: spec.relation.thesis_reported_r2(),
         parity: samples
@@ -682,16 +690,19 @@ pub fn samples(relation: Relation, observations: &[Observation]) -> Vec<Sample> 
         let id = o.id.clone();
         match relation {
             Relation::PackingFraction => out.push(Sample {
+                run: id.clone(),
                 id,
                 x: [d, e, 0.0],
                 y: o.packing_fraction,
             }),
             Relation::Coordination => out.push(Sample {
+                run: id.clone(),
                 id,
                 x: [o.packing_fraction, 0.0, 0.0],
                 y: o.coordination_number,
             }),
             Relation::ContactDiameter => out.push(Sample {
+                run: id.clone(),
                 id,
                 x: [d, e, 0.0],
                 y: o.contact_diameter_surface_m,
@@ -699,6 +710,7 @@ pub fn samples(relation: Relation, observations: &[Observation]) -> Vec<Sample> 
             Relation::Depth => {
                 for &(h, ratio) in &o.contact_depth {
                     out.push(Sample {
+                        run: id.clone(),
                         id: format!("{id} at H* {h:.1}"),
                         x: [d, e, h],
                         y: ratio,
@@ -708,6 +720,7 @@ pub fn samples(relation: Relation, observations: &[Observation]) -> Vec<Sample> 
             Relation::Previous | Relation::Empirical | Relation::Modified => {
                 if let Some(sigma) = o.sigma_10d_relative {
                     out.push(Sample {
+                        run: id.clone(),
                         id,
                         x: [d, e, 10.0],
                         y: sigma,

@@ -217,12 +217,14 @@ pub fn run(args: &CalibrateArgs, out: &mut impl Write) -> anyhow::Result<Outcome
         for (relation, fit) in &calibration.fits {
             let Ok(f) = fit else { continue };
             let points: Vec<(f64, f64, f64)> = f.parity.iter().map(|p| (p.1, p.2, p.3)).collect();
+            let (r2, r2_thesis, of) = match (f.metrics.r2_log, f.thesis.r2_log) {
+                (Some(a), Some(b)) => (a, b, "R^2 of logs"),
+                _ => (f.metrics.r2, f.thesis.r2, "R^2"),
+            };
             let title = format!(
-                "{} {}: R^2 {:.4} refitted, {:.4} thesis ({} points)",
+                "{} {}: {of} {r2:.4} refitted, {r2_thesis:.4} thesis ({} points)",
                 f.equation,
                 relation.name(),
-                f.metrics.r2,
-                f.thesis.r2,
                 f.points
             );
             let svg = crate::plot::parity_svg(&title, relation.quantity(), &points, log_space(f))?;
@@ -279,7 +281,7 @@ pub fn run(args: &CalibrateArgs, out: &mut impl Write) -> anyhow::Result<Outcome
             writeln!(
                 out,
                 "\n{:<18} {:<9} {:>4} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8}  status",
-                "relation", "equation", "n", "R2 refit", "R2 thesis", "R2 paper", "rms", "LOO rms", "max err"
+                "relation", "equation", "n", "R2 refit", "R2 thesis", "R2 paper", "rms", "CV rms", "max err"
             )?;
             for (relation, fit) in &calibration.fits {
                 match fit {
@@ -317,7 +319,7 @@ pub fn run(args: &CalibrateArgs, out: &mut impl Write) -> anyhow::Result<Outcome
             }
             writeln!(
                 out,
-                "(R2 with L: of the logarithms, the fit's space; rms and LOO rms: residuals in the fit's space, in-sample and leave-one-out)"
+                "(R2 with L: of the logarithms, the fit's space; rms and CV rms: residuals in the fit's space, in-sample and leave-one-run-out)"
             )?;
             writeln!(out, "\nparameters (value +- standard error; thesis value):")?;
             for (relation, fit) in &calibration.fits {

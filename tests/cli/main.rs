@@ -6,4 +6,5 @@ mod conductivity;
 mod decay;
 mod dem;
 mod predict;
+mod store;
 mod tui;
