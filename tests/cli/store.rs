@@ -22,13 +22,14 @@ settle_speed_fraction = 1e-2
 "#;
 
 fn sweep_into(dir: &Path, text: &str) -> crate::common::Run {
-    std::fs::write(dir.join("sweep.toml"), text).unwrap();
+    std::fs::write(dir.join("sweep.toml"), text).expect("a temporary folder is writable");
     dustcake_in(Some(dir), &["sweep", "sweep.toml", "--data", "runs", "--quiet"])
 }
 
 fn list(dir: &Path) -> Vec<Value> {
     let out = dustcake_in(Some(dir), &["runs", "list", "--data", "runs", "--format", "json"]).ok();
-    serde_json::from_str::<Value>(&out).unwrap().as_array().unwrap().clone()
+    let json: Value = serde_json::from_str(&out).expect("runs list --format json is JSON");
+    json.as_array().expect("an array of runs").clone()
 }
 
 #[test]
