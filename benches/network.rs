@@ -84,6 +84,15 @@ fn main() {
             start.elapsed().as_secs_f64()
         ),
     }
+    // Loose: bond probability 2.3 / 6 gives the loose network's mean coordination 2.3.
+    let loose = lattice_network(100, 2.3 / 6.0, 8);
+    let (direct_seconds, direct_sigma, _) = time(&loose, Solver::Direct, 1e-12, 1);
+    println!("loose-1e6 (generated) direct {direct_seconds:8.3} s  (sigma {direct_sigma:.10e})");
+    let (cg_seconds, cg_sigma, cg_iterations) = time(&loose, Solver::ConjugateGradient, 1e-10, 1);
+    println!(
+        "loose-1e6 (generated) cg     {cg_seconds:8.3} s  ({cg_iterations} iterations, differs from direct by {:.1e})",
+        (cg_sigma / direct_sigma - 1.0).abs()
+    );
     let (network, reference) = load("dense-1e5");
     for tolerance in [1e-6, 1e-12] {
         let (seconds, sigma, sweeps) = time(&network, Solver::GaussSeidel, tolerance, 1);

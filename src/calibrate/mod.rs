@@ -732,6 +732,16 @@ pub fn samples(relation: Relation, observations: &[Observation]) -> Vec<Sample> 
     out
 }
 
+/// The shape factor's (i, j, k, l) from parameters 1 to 4 of a fit (0 is rho0 or C0).
+fn shape_of(q: &[f64]) -> model::coefficients::Shape {
+    model::coefficients::Shape {
+        i: q[1],
+        j: q[2],
+        k: q[3],
+        l: q[4],
+    }
+}
+
 fn nan_on_error(value: Result<f64, model::ModelError>) -> f64 {
     value.unwrap_or(f64::NAN)
 }
@@ -760,12 +770,7 @@ fn spec<'a>(relation: Relation, base: &Coefficients, thesis: &'a Coefficients) -
                 transforms: vec![Exp, Identity, Identity, NegExp, Exp],
                 space: Space::Relative,
                 predict: Box::new(|q: &[f64], x: &[f64; 3]| {
-                    let shape = model::coefficients::Shape {
-                        i: q[1],
-                        j: q[2],
-                        k: q[3],
-                        l: q[4],
-                    };
+                    let shape = shape_of(q);
                     let phi = model::shape_factor_unchecked(x[0], x[1], &shape);
                     if phi > 0.0 { q[0] * phi } else { f64::NAN }
                 }),
@@ -858,12 +863,7 @@ fn spec<'a>(relation: Relation, base: &Coefficients, thesis: &'a Coefficients) -
                 predict: Box::new(move |q: &[f64], x: &[f64; 3]| {
                     let mut c = b.clone();
                     c.empirical.c0 = q[0];
-                    c.empirical.shape = model::coefficients::Shape {
-                        i: q[1],
-                        j: q[2],
-                        k: q[3],
-                        l: q[4],
-                    };
+                    c.empirical.shape = shape_of(q);
                     conductivity_of(ConductivityModel::Empirical, &c, x)
                 }),
                 reference: Box::new(move |x: &[f64; 3]| conductivity_of(ConductivityModel::Empirical, thesis, x)),
@@ -878,12 +878,7 @@ fn apply(relation: Relation, values: &[f64], set: &mut Coefficients) {
     match relation {
         Relation::PackingFraction => {
             set.packing_fraction.rho0 = values[0];
-            set.packing_fraction.shape = model::coefficients::Shape {
-                i: values[1],
-                j: values[2],
-                k: values[3],
-                l: values[4],
-            };
+            set.packing_fraction.shape = shape_of(values);
         }
         Relation::Coordination => {
             set.coordination = model::coefficients::Coordination {
@@ -901,12 +896,7 @@ fn apply(relation: Relation, values: &[f64], set: &mut Coefficients) {
         Relation::Modified => set.modified.c0 = values[0],
         Relation::Empirical => {
             set.empirical.c0 = values[0];
-            set.empirical.shape = model::coefficients::Shape {
-                i: values[1],
-                j: values[2],
-                k: values[3],
-                l: values[4],
-            };
+            set.empirical.shape = shape_of(values);
         }
     }
 }

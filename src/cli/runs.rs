@@ -446,39 +446,10 @@ fn import(args: &ImportArgs, out: &mut impl Write) -> anyhow::Result<Outcome> {
         ImportSource::Liggghts => Source::Liggghts,
         ImportSource::Lammps => Source::Lammps,
     };
-    let manifest = Manifest {
-        schema: store::SCHEMA,
-        id: args.id.clone(),
-        status: "imported".to_string(),
-        error: None,
-        source,
-        code_version: store::code_version(),
-        created: store::now_rfc3339(),
-        seed: None,
-        diameter_m: packing.median_diameter(),
-        field_v_per_m: args.field,
-        particles: packing.positions.len(),
-        box_x_m,
-        box_z_m,
-        youngs_modulus_sim_pa: args.youngs_simulated,
-        steps: 0,
-        simulated_time_s: 0.0,
-        time_step_s: 0.0,
-        wall_time_s: 0.0,
-        cpu_time_s: 0.0,
-        particle_steps_per_second: 0.0,
-        threads: 0,
-        neighbour_builds: 0,
-        measurement_error,
-        measurements,
-        files: Default::default(),
-        scene: None,
-    };
-    let files = store::RunFiles {
-        particles_csv: store::format_particles(&packing.positions, &packing.radii, &[]),
-        contacts_csv: "i,j,overlap_m,normal_force_n,tangential_force_n\n".to_string(),
-        history_csv: "time_s,kinetic_energy_j,max_speed_m_per_s,deposited\n".to_string(),
-    };
+    let mut manifest = Manifest::imported(&args.id, source, args.field, &packing, args.youngs_simulated);
+    manifest.measurements = measurements;
+    manifest.measurement_error = measurement_error;
+    let files = store::RunFiles::particles_only(&packing);
     let path = store::write_run(&args.store.data, &manifest, &files, false)?;
     writeln!(
         out,

@@ -129,6 +129,59 @@ pub struct Manifest {
     pub scene: Option<DemScene>,
 }
 
+impl Manifest {
+    /// The manifest of particles imported from `source` (no scene, no
+    /// timings): status imported, this build's code version, created now.
+    /// Measurements are the caller's to fill in.
+    pub fn imported(
+        id: &str,
+        source: Source,
+        field_v_per_m: f64,
+        packing: &Packing,
+        youngs_simulated_pa: Option<f64>,
+    ) -> Manifest {
+        Manifest {
+            schema: SCHEMA,
+            id: id.to_string(),
+            status: "imported".to_string(),
+            error: None,
+            source,
+            code_version: code_version(),
+            created: now_rfc3339(),
+            seed: None,
+            diameter_m: packing.median_diameter(),
+            field_v_per_m,
+            particles: packing.positions.len(),
+            box_x_m: packing.box_x_m,
+            box_z_m: packing.box_z_m,
+            youngs_modulus_sim_pa: youngs_simulated_pa,
+            steps: 0,
+            simulated_time_s: 0.0,
+            time_step_s: 0.0,
+            wall_time_s: 0.0,
+            cpu_time_s: 0.0,
+            particle_steps_per_second: 0.0,
+            threads: 0,
+            neighbour_builds: 0,
+            measurement_error: None,
+            measurements: None,
+            files: BTreeMap::new(),
+            scene: None,
+        }
+    }
+}
+
+impl RunFiles {
+    /// The files of a packing alone: its particles at rest, no contacts or history.
+    pub fn particles_only(packing: &Packing) -> RunFiles {
+        RunFiles {
+            particles_csv: format_particles(&packing.positions, &packing.radii, &[]),
+            contacts_csv: "i,j,overlap_m,normal_force_n,tangential_force_n\n".to_string(),
+            history_csv: "time_s,kinetic_energy_j,max_speed_m_per_s,deposited\n".to_string(),
+        }
+    }
+}
+
 /// The data files of a run, as CSV text.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct RunFiles {

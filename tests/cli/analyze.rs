@@ -69,47 +69,20 @@ fn a_lattice_file_gives_pi_over_six_and_six() {
 fn a_run_folder_is_analysed_with_its_box_and_modulus() {
     let dir = tempfile::tempdir().unwrap();
     // A store run holding a 10 x 10 x 5 simple cubic lattice, written by the store itself.
-    let rows: Vec<String> = lattice_csv(10, 5, 1e-5)
-        .lines()
-        .skip(1)
-        .enumerate()
-        .map(|(k, l)| {
-            let xyzr: Vec<&str> = l.split(',').take(4).collect();
-            format!("{k},{},0,0,0", xyzr.join(","))
-        })
-        .collect();
-    let manifest = dustcake::store::Manifest {
-        schema: dustcake::store::SCHEMA,
-        id: "run".to_string(),
-        status: "imported".to_string(),
-        error: None,
-        source: dustcake::store::Source::Liggghts,
-        code_version: "test".to_string(),
-        created: "2026-12-14T00:00:00Z".to_string(),
-        seed: None,
-        diameter_m: 1e-5,
-        field_v_per_m: 1e5,
-        particles: rows.len(),
+    let mut positions = Vec::new();
+    for line in lattice_csv(10, 5, 1e-5).lines().skip(1) {
+        let v: Vec<f64> = line.split(',').take(3).map(|f| f.parse().unwrap()).collect();
+        positions.push([v[0], v[1], v[2]]);
+    }
+    let packing = dustcake::analysis::Packing {
+        radii: vec![5e-6; positions.len()],
+        positions,
         box_x_m: 5e-5,
         box_z_m: 5e-5,
-        youngs_modulus_sim_pa: Some(1e7),
-        steps: 0,
-        simulated_time_s: 0.0,
-        time_step_s: 0.0,
-        wall_time_s: 0.0,
-        cpu_time_s: 0.0,
-        particle_steps_per_second: 0.0,
-        threads: 0,
-        neighbour_builds: 0,
-        measurement_error: None,
-        measurements: None,
-        files: Default::default(),
-        scene: None,
     };
-    let files = dustcake::store::RunFiles {
-        particles_csv: format!("id,x,y,z,radius,vx,vy,vz\n{}\n", rows.join("\n")),
-        ..Default::default()
-    };
+    let manifest =
+        dustcake::store::Manifest::imported("run", dustcake::store::Source::Liggghts, 1e5, &packing, Some(1e7));
+    let files = dustcake::store::RunFiles::particles_only(&packing);
     dustcake::store::write_run(dir.path(), &manifest, &files, false).unwrap();
     let out = dustcake_in(Some(dir.path()), &["analyze", "run"]).ok();
     assert!(
