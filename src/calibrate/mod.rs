@@ -242,6 +242,8 @@ struct Spec<'a> {
     reference: Box<Reference<'a>>,
     /// Starting values (external).
     start: Vec<f64>,
+    /// The thesis's values of the same parameters, for the report.
+    thesis_values: Vec<f64>,
 }
 
 /// The least-squares problem argmin sees (internal parameters).
@@ -616,7 +618,7 @@ fn run_fit(
                 name: spec.names[k],
                 value: external[k],
                 standard_error: (spec.transforms[k].slope(external[k]) * internal_se).abs(),
-                thesis: spec.start[k],
+                thesis: spec.thesis_values[k],
             }
         })
         .collect();
@@ -776,6 +778,7 @@ fn spec<'a>(relation: Relation, base: &Coefficients, thesis: &'a Coefficients) -
                 }),
                 reference: Box::new(move |x: &[f64; 3]| nan_on_error(model::packing_fraction(x[0], x[1], thesis))),
                 start: vec![p.rho0, p.shape.i, p.shape.j, p.shape.k, p.shape.l],
+                thesis_values: Vec::new(),
             }
         }
         Relation::Coordination => {
@@ -795,6 +798,7 @@ fn spec<'a>(relation: Relation, base: &Coefficients, thesis: &'a Coefficients) -
                 }),
                 reference: Box::new(move |x: &[f64; 3]| nan_on_error(model::coordination_number(x[0], thesis))),
                 start: vec![c.z0, c.m, c.n],
+                thesis_values: Vec::new(),
             }
         }
         Relation::ContactDiameter => {
@@ -813,6 +817,7 @@ fn spec<'a>(relation: Relation, base: &Coefficients, thesis: &'a Coefficients) -
                     nan_on_error(model::contact_diameter_surface(x[0], x[1], thesis))
                 }),
                 start: vec![c.u, c.w],
+                thesis_values: Vec::new(),
             }
         }
         Relation::Depth => Spec {
@@ -823,6 +828,7 @@ fn spec<'a>(relation: Relation, base: &Coefficients, thesis: &'a Coefficients) -
             predict: Box::new(|q: &[f64], x: &[f64; 3]| q[0] * x[0].cbrt().powi(2) * x[1].powf(1.5) * x[2] + 1.0),
             reference: Box::new(move |x: &[f64; 3]| model::depth_factor(x[0], x[1], x[2] * x[0], thesis)),
             start: vec![b.depth.x],
+            thesis_values: Vec::new(),
         },
         Relation::Previous | Relation::Modified => {
             let kind = if relation == Relation::Previous {
@@ -851,6 +857,7 @@ fn spec<'a>(relation: Relation, base: &Coefficients, thesis: &'a Coefficients) -
                 }),
                 reference: Box::new(move |x: &[f64; 3]| conductivity_of(kind, thesis, x)),
                 start: vec![start],
+                thesis_values: Vec::new(),
             }
         }
         Relation::Empirical => {
@@ -868,6 +875,7 @@ fn spec<'a>(relation: Relation, base: &Coefficients, thesis: &'a Coefficients) -
                 }),
                 reference: Box::new(move |x: &[f64; 3]| conductivity_of(ConductivityModel::Empirical, thesis, x)),
                 start: vec![e.c0, e.shape.i, e.shape.j, e.shape.k, e.shape.l],
+                thesis_values: Vec::new(),
             }
         }
     }
@@ -944,7 +952,8 @@ pub fn fit_relation(
     options: &FitOptions,
 ) -> Result<(FitReport, Vec<f64>), CalibrationError> {
     let thesis = Coefficients::thesis();
-    let spec = spec(relation, base, &thesis);
+    let mut spec = spec(relation, base, &thesis);
+    spec.thesis_values = self::spec(relation, &thesis, &thesis).start;
     run_fit(&spec, &samples(relation, observations), options)
 }
 

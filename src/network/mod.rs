@@ -17,7 +17,10 @@
 //! degree one, stripped repeatedly) carry none either; they are removed and
 //! counted separately. Three solvers share [`Solver`]: Gauss-Seidel as in
 //! the thesis, conjugate gradients with a Jacobi preconditioner, and a
-//! sparse Cholesky factorisation (faer, AMD ordering).
+//! sparse Cholesky factorisation (faer, AMD ordering). Before the last two,
+//! chains of free nodes with exactly two contacts are replaced by their
+//! series resistance and their potentials recovered afterwards (exact; a
+//! loose packing is mostly such chains: loose-1e5 by CG 1.06 s to 0.41 s).
 
 use std::time::Instant;
 
@@ -446,6 +449,123 @@ pub fn prune(network: &Network) -> Pruning {
     }
 }
 
+/// A chain of free nodes of degree two between two junctions, replaced by
+/// one edge of the series conductance.
+#[derive(Debug, Clone, PartialEq)]
+struct Chain {
+    /// The junctions at its ends (equal for a loop, which carries nothing).
+    ends: (u32, u32),
+    /// Internal nodes, from the first end, with the resistance from it to each [ohm].
+    nodes: Vec<(u32, f64)>,
+    /// Resistance end to end [ohm].
+    resistance: f64,
+}
+
+/// A network with its chains of degree-two nodes eliminated (exactly: a
+/// node with two contacts passes all its current on, so the chain is one
+/// resistor in series), for the direct and CG solvers. Loose packings are
+/// mostly such chains.
+struct SeriesReduced {
+    /// The junctions' network: node indices are the original ones.
+    network: Network,
+    /// Kept nodes that are junctions.
+    kept: Vec<bool>,
+    /// The eliminated chains, to recover their potentials.
+    chains: Vec<Chain>,
+}
+
+fn series_reduce(network: &Network, kept: &[bool]) -> SeriesReduced {
+    let n = network.nodes;
+    let edges: Vec<(u32, u32, f64)> = network
+        .edges
+        .iter()
+        .copied()
+        .filter(|&(i, j, _)| kept[i as usize] && kept[j as usize])
+        .collect();
+    let (offsets, neighbours) = adjacency(n, &edges);
+    let mut fixed = vec![false; n];
+    for &v in network.bottom.iter().chain(&network.top) {
+        fixed[v as usize] = true;
+    }
+    // Two distinct contacts (a self-contact would be listed twice as one).
+    let internal: Vec<bool> = (0..n)
+        .map(|v| {
+            kept[v]
+                && !fixed[v]
+                && offsets[v + 1] - offsets[v] == 2
+                && neighbours[offsets[v]].1 != neighbours[offsets[v] + 1].1
+        })
+        .collect();
+    let mut used = vec![false; edges.len()];
+    let mut reduced_edges = Vec::new();
+    let mut chains = Vec::new();
+    for a in 0..n {
+        if !kept[a] || internal[a] {
+            continue;
+        }
+        for &(first, e0) in &neighbours[offsets[a]..offsets[a + 1]] {
+            if used[e0] {
+                continue;
+            }
+            used[e0] = true;
+            if !internal[first as usize] {
+                reduced_edges.push(edges[e0]);
+                continue;
+            }
+            // Walk the chain to the next junction.
+            let mut resistance = 1.0 / edges[e0].2;
+            let mut nodes = vec![(first, resistance)];
+            let (mut at, mut came_by) = (first as usize, e0);
+            loop {
+                let &(next, e) = neighbours[offsets[at]..offsets[at + 1]]
+                    .iter()
+                    .find(|&&(_, e)| e != came_by)
+                    .unwrap_or(&neighbours[offsets[at]]);
+                used[e] = true;
+                resistance += 1.0 / edges[e].2;
+                if !internal[next as usize] {
+                    let ends = (a as u32, next);
+                    if ends.0 != ends.1 {
+                        reduced_edges.push((ends.0, ends.1, 1.0 / resistance));
+                    }
+                    chains.push(Chain {
+                        ends,
+                        nodes,
+                        resistance,
+                    });
+                    break;
+                }
+                nodes.push((next, resistance));
+                (at, came_by) = (next as usize, e);
+            }
+        }
+    }
+    let kept_junctions: Vec<bool> = (0..n).map(|v| kept[v] && !internal[v]).collect();
+    SeriesReduced {
+        network: Network {
+            edges: reduced_edges,
+            ..network.clone()
+        },
+        kept: kept_junctions,
+        chains,
+    }
+}
+
+/// The potentials of the chains' internal nodes, from their ends': linear
+/// in the resistance along the chain (a loop sits at its junction's).
+fn recover_chains(chains: &[Chain], potentials: &mut [f64]) {
+    for chain in chains {
+        let (va, vb) = (potentials[chain.ends.0 as usize], potentials[chain.ends.1 as usize]);
+        for &(v, r) in &chain.nodes {
+            potentials[v as usize] = if chain.ends.0 == chain.ends.1 {
+                va
+            } else {
+                va + (vb - va) * r / chain.resistance
+            };
+        }
+    }
+}
+
 /// The solvers.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Solver {
@@ -674,7 +794,13 @@ pub fn solve(network: &Network, solver: Solver, options: &SolveOptions) -> Resul
             no_path: Some("no chain of contacts joins the bottom electrode to the top one".to_string()),
         });
     }
-    let system = System::new(network, &pruning.kept);
+    // Gauss-Seidel solves the whole network, as the thesis does; the others
+    // solve the junctions' network and recover the chains exactly.
+    let reduced = (solver != Solver::GaussSeidel).then(|| series_reduce(network, &pruning.kept));
+    let system = match &reduced {
+        Some(r) => System::new(&r.network, &r.kept),
+        None => System::new(network, &pruning.kept),
+    };
     let m = system.free_nodes.len();
     let mut x = vec![0.0; m];
     let (iterations, history, residual) = match solver {
@@ -688,6 +814,9 @@ pub fn solve(network: &Network, solver: Solver, options: &SolveOptions) -> Resul
     let mut potentials = system.base_potential.clone();
     for (k, &v) in system.free_nodes.iter().enumerate() {
         potentials[v as usize] = x[k];
+    }
+    if let Some(r) = &reduced {
+        recover_chains(&r.chains, &mut potentials);
     }
     for (v, p) in potentials.iter_mut().enumerate() {
         if !pruning.kept[v] {

@@ -213,3 +213,75 @@ fn backbone_and_rank_correlation() {
     assert!((rank_correlation(&[1.0, 5.0, 2.0, 9.0], &[10.0, 50.0, 20.0, 90.0]) - 1.0).abs() < 1e-12);
     assert!((rank_correlation(&[1.0, 2.0, 3.0], &[3.0, 2.0, 1.0]) + 1.0).abs() < 1e-12);
 }
+
+#[test]
+fn chains_of_two_contact_particles_are_series_resistors_with_linear_potentials() {
+    // Bottom 0, top 1. Chain A: 0-2-3-1 with 1, 2, 3 S (R = 1 + 1/2 + 1/3 ohm);
+    // chain B: 0-4-1 with 2, 2 S (R = 1 ohm), meeting a direct edge 0-1 of
+    // 0.5 S in parallel; a loop 5-6 hangs off node 3 (3-5, 5-6, 6-3) and
+    // carries nothing. dV = 3 V, H = 2 m, S = 4 m^2.
+    let network = hand_network(
+        vec![
+            (0, 2, 1.0),
+            (2, 3, 2.0),
+            (3, 1, 3.0),
+            (0, 4, 2.0),
+            (4, 1, 2.0),
+            (0, 1, 0.5),
+            (3, 5, 1.0),
+            (5, 6, 1.0),
+            (6, 3, 1.0),
+        ],
+        7,
+        vec![0],
+        vec![1],
+    );
+    let chain_a = 1.0 + 0.5 + 1.0 / 3.0;
+    let conductance = 1.0 / chain_a + 1.0 + 0.5;
+    let expected = 3.0 * conductance * 2.0 / (4.0 * 3.0);
+    for solver in Solver::ALL {
+        let s = solve(&network, solver, &OPTIONS).unwrap();
+        assert!(
+            (s.sigma_eff / expected - 1.0).abs() < 1e-12,
+            "{}: {}",
+            solver.name(),
+            s.sigma_eff
+        );
+        // Along chain A the potential rises with the resistance from the bottom.
+        let current = 3.0 / chain_a;
+        assert!((s.potentials[2] - current * 1.0).abs() < 1e-12, "{}", solver.name());
+        assert!((s.potentials[3] - current * 1.5).abs() < 1e-12);
+        assert!((s.potentials[4] - 1.5).abs() < 1e-12);
+        // The loop sits at node 3's potential and carries no current.
+        assert!((s.potentials[5] - s.potentials[3]).abs() < 1e-12 && (s.potentials[6] - s.potentials[3]).abs() < 1e-12);
+        assert!(s.currents[6].abs() < 1e-12 && s.currents[7].abs() < 1e-12);
+        assert!(
+            (s.currents[1].abs() - current).abs() < 1e-12,
+            "the chain's current in every contact"
+        );
+    }
+}
+
+#[test]
+fn the_solvers_agree_on_a_loose_network_of_mostly_chains() {
+    // Bond probability 0.4 on a cubic lattice: mean coordination 2.4, as the
+    // loose bench network; most kept nodes have two contacts.
+    let network = lattice_network(16, 0.4, 5);
+    let gauss_seidel = solve(&network, Solver::GaussSeidel, &OPTIONS).unwrap();
+    for solver in [Solver::Direct, Solver::ConjugateGradient] {
+        let s = solve(&network, solver, &OPTIONS).unwrap();
+        assert!(
+            (s.sigma_eff / gauss_seidel.sigma_eff - 1.0).abs() < 1e-8,
+            "{}: {} vs {}",
+            solver.name(),
+            s.sigma_eff,
+            gauss_seidel.sigma_eff
+        );
+        for (v, (a, b)) in s.potentials.iter().zip(&gauss_seidel.potentials).enumerate() {
+            assert!(
+                (a.is_nan() && b.is_nan()) || (a - b).abs() < 1e-8,
+                "node {v}: {a} vs {b}"
+            );
+        }
+    }
+}
