@@ -129,9 +129,10 @@ fn provenance(
         .fits
         .iter()
         .filter_map(|(r, f)| {
-            f.as_ref()
-                .ok()
-                .map(|f| format!("{} R^2 {:.4}", r.equation(), f.metrics.r2))
+            f.as_ref().ok().map(|f| match f.metrics.r2_log {
+                Some(log) => format!("{} ({}) R^2 of logs {log:.4}", r.name(), r.equation()),
+                None => format!("{} ({}) R^2 {:.4}", r.name(), r.equation(), f.metrics.r2),
+            })
         })
         .collect();
     model::coefficients::Provenance {

@@ -59,17 +59,23 @@ pub struct TuiArgs {
     /// The scene to open: a built-in preset or a TOML file.
     #[arg(long, default_value = crate::deposit::scene::DEFAULT_PRESET)]
     pub preset: String,
+    /// Coefficient set (TOML), overriding the preset's (e.g. one written by `dustcake calibrate`).
+    #[arg(long, value_name = "FILE")]
+    pub coefficients: Option<std::path::PathBuf>,
 }
 
 fn run_tui(args: &TuiArgs) -> anyhow::Result<Outcome> {
     use std::io::IsTerminal;
+    let (scene, base) = decay::load_scene(&args.preset)?;
+    let coefficients = match &args.coefficients {
+        Some(path) => load_coefficients(Some(path))?,
+        None => decay::scene_coefficients(&scene, base.as_deref())?,
+    };
     if !std::io::stdout().is_terminal() {
         anyhow::bail!(
             "the terminal UI needs a terminal on standard output; use 'dustcake predict' or 'dustcake decay' in scripts"
         );
     }
-    let (scene, base) = decay::load_scene(&args.preset)?;
-    let coefficients = decay::scene_coefficients(&scene, base.as_deref())?;
     crate::tui::run(scene, coefficients)?;
     Ok(Outcome::Complete)
 }
@@ -133,6 +139,7 @@ pub fn run(cli: Cli, out: &mut impl Write) -> anyhow::Result<Outcome> {
             if std::io::stdout().is_terminal() {
                 run_tui(&TuiArgs {
                     preset: crate::deposit::scene::DEFAULT_PRESET.to_string(),
+                    coefficients: None,
                 })
             } else {
                 use clap::CommandFactory;

@@ -118,6 +118,11 @@ fn tui_in_a_real_terminal_edits_the_diameter_and_exits_cleanly() {
 
 #[test]
 fn without_a_terminal_the_tui_says_so_and_the_bare_command_lists_commands() {
+    // A coefficient set is read before the terminal is asked for: a bad one is named.
+    crate::common::dustcake(&["tui", "--coefficients", "no-such-set.toml"])
+        .bad_input("cannot read coefficient file 'no-such-set.toml'");
+    crate::common::dustcake(&["tui", "--coefficients", "presets/coefficients/dem-refit.toml"])
+        .bad_input("needs a terminal");
     let stderr = crate::common::dustcake(&["tui"]).bad_input("needs a terminal");
     assert!(stderr.contains("dustcake predict"), "{stderr}");
     let stderr = crate::common::dustcake(&[]).bad_input("no command given");
