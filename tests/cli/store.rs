@@ -254,3 +254,33 @@ fn the_shipped_runs_recalibrate_into_a_set_that_predict_loads() {
     .ok();
     assert!(predicted.contains("refit"), "{predicted}");
 }
+
+#[test]
+fn the_same_particles_stored_twice_are_used_once() {
+    let dir = tempfile::tempdir().unwrap();
+    sweep_into(dir.path(), SWEEP).ok();
+    // A copy under another name: whole and valid, but the same packing.
+    let runs = dir.path().join("runs");
+    let copy = runs.join("copy-of-1e6");
+    std::fs::create_dir(&copy).unwrap();
+    for entry in std::fs::read_dir(runs.join("t-d10um-E1e6-s1")).unwrap() {
+        let entry = entry.unwrap();
+        std::fs::copy(entry.path(), copy.join(entry.file_name())).unwrap();
+    }
+    let manifest = std::fs::read_to_string(copy.join("run.toml")).unwrap();
+    std::fs::write(
+        copy.join("run.toml"),
+        manifest.replacen("id = \"t-d10um-E1e6-s1\"", "id = \"copy-of-1e6\"", 1),
+    )
+    .unwrap();
+    assert_eq!(list(dir.path()).len(), 3);
+    let out = dustcake_in(Some(dir.path()), &["calibrate", "--data", "runs", "--format", "json"]);
+    let json: Value = serde_json::from_str(&out.stdout).unwrap();
+    let skipped = json["skipped"].as_array().unwrap();
+    assert_eq!(skipped.len(), 1, "{skipped:?}");
+    assert!(
+        skipped[0]["reason"].as_str().unwrap().contains("duplicate of run"),
+        "{skipped:?}"
+    );
+    assert_eq!(json["runs_used"].as_array().unwrap().len(), 2);
+}
