@@ -25,12 +25,11 @@ pub mod forces;
 pub mod init;
 pub mod neighbours;
 pub mod scene;
+mod team;
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 
-use rayon::prelude::*;
-
-use neighbours::{Geometry, NeighbourList, periodic, wrap};
+use neighbours::{Geometry, NeighbourList, periodic};
 pub use scene::{DemScene, DemSceneError, FieldShape, FieldSpec, Material, RunControl, SizeDistribution};
 
 /// Why a run stopped with an error.
@@ -221,27 +220,6 @@ pub struct Constants {
     pub energy_budget_j: f64,
 }
 
-/// A chunk's index with its rows' histories and outputs.
-type ChunkRecords<'a> = (usize, &'a mut [[f64; 3]], &'a mut [PairOutput]);
-
-/// What each listed pair contributes, written by the pair pass and
-/// gathered per particle (i from its rows, j through the transpose).
-#[derive(Debug, Clone, Copy, Default)]
-struct PairOutput {
-    /// Force on i (the force on j is its negative) [N].
-    force_i: [f64; 3],
-    /// Torque on i [N m].
-    torque_i: [f64; 3],
-    /// Torque on j [N m].
-    torque_j: [f64; 3],
-    /// `mu_r R |F_n|` for i and for j [N m]; zero when not touching.
-    rolling: [f64; 2],
-    /// 1 when the pair overlaps.
-    touching: u32,
-    /// 1 when the pair exerts any force.
-    active: u32,
-}
-
 /// A half kick of translation and rotation; rolling friction (2.23) as a
 /// bounded deceleration of the spin that stops at zero.
 #[allow(clippy::too_many_arguments)]
@@ -342,7 +320,6 @@ pub struct Simulation {
     pub particles: Particles,
     /// The neighbour list.
     pub neighbours: NeighbourList,
-    pair_output: Vec<PairOutput>,
     geometry: Geometry,
     /// Steps taken.
     pub steps: u64,
@@ -356,6 +333,8 @@ pub struct Simulation {
     pub deposited: usize,
     /// Kinetic energy when the run started (given velocities count as a source).
     initial_kinetic_j: f64,
+    /// Consecutive steps at rest (run control).
+    calm_steps: u64,
     chunks: usize,
 }
 
@@ -483,7 +462,6 @@ impl Simulation {
             constants,
             particles,
             neighbours: NeighbourList::default(),
-            pair_output: Vec::new(),
             geometry,
             steps: 0,
             time_s: 0.0,
@@ -491,6 +469,7 @@ impl Simulation {
             max_speed_m_per_s: 0.0,
             deposited: 0,
             initial_kinetic_j: 0.0,
+            calm_steps: 0,
             chunks,
         };
         simulation.neighbours.rebuild(
@@ -499,8 +478,7 @@ impl Simulation {
             &geometry,
             chunks,
         );
-        simulation.pair_pass()?;
-        simulation.particle_pass(false)?;
+        simulation.advance(team::Goal::Initial, None)?;
         Ok(simulation)
     }
 
@@ -509,347 +487,144 @@ impl Simulation {
         self.constants.dt_s
     }
 
-    /// The first half kick and the drift, fused; returns the largest squared
-    /// displacement since the neighbour list was built.
-    fn kick_and_drift(&mut self) -> f64 {
-        let dt = self.constants.dt_s;
-        let half = 0.5 * dt;
-        let (sx, sz) = (self.constants.side_x_m, self.constants.side_z_m);
-        let reference = &self.neighbours.reference;
-        let p = &mut self.particles;
-        p.position
-            .par_iter_mut()
-            .zip(p.velocity.par_iter_mut())
-            .zip(p.omega.par_iter_mut())
-            .zip(p.force.par_iter().zip(p.torque.par_iter()))
-            .zip(
-                p.inverse_mass
-                    .par_iter()
-                    .zip(p.inverse_inertia.par_iter())
-                    .zip(p.rolling.par_iter()),
-            )
-            .zip(reference.par_iter())
-            .map(|(((((x, v), w), (f, t)), ((&im, &ii), &rolling)), r)| {
-                kick(v, w, f, t, im, ii, rolling, half);
-                x[0] = wrap(x[0] + dt * v[0], sx);
-                x[1] += dt * v[1];
-                x[2] = wrap(x[2] + dt * v[2], sz);
-                let dx = periodic(x[0] - r[0], sx);
-                let dy = x[1] - r[1];
-                let dz = periodic(x[2] - r[2], sz);
-                dx * dx + dy * dy + dz * dz
-            })
-            .reduce(|| 0.0, f64::max)
-    }
-
     /// One velocity-Verlet step: half kick and drift, the neighbour list if
     /// a particle has moved half the skin, forces, half kick.
     pub fn step(&mut self) -> Result<(), DemError> {
-        if self.steps == 0 {
+        self.advance(team::Goal::OneStep, None).map(|_| ())
+    }
+
+    /// Worker threads for this many particles: a team for a few hundred
+    /// particles costs more in barriers than it saves.
+    fn team_size(&self) -> usize {
+        self.chunks.min(self.particles.len() / 256).max(1)
+    }
+
+    /// Steps towards `goal` in segments between neighbour-list rebuilds
+    /// (each segment on one team of workers, see [`team`]).
+    fn advance(
+        &mut self,
+        goal: team::Goal,
+        mut reporter: Option<team::Reporter<'_>>,
+    ) -> Result<Option<RunStatus>, DemError> {
+        let initial = matches!(goal, team::Goal::Initial);
+        if self.steps == 0 && !initial {
             self.initial_kinetic_j = self.kinetic_energy_j_now();
         }
-        let moved = self.kick_and_drift();
-        if moved > 0.25 * self.constants.skin_m * self.constants.skin_m
-            || self.neighbours.reference.len() != self.particles.len()
-        {
-            self.neighbours.rebuild(
-                &self.particles.position,
-                &self.particles.radius,
-                &self.geometry,
-                self.chunks,
+        let mut start = if initial {
+            team::Start::Forces
+        } else {
+            team::Start::Drift
+        };
+        let mut clock = team::Clock {
+            steps: self.steps,
+            time_s: self.time_s,
+            calm_steps: self.calm_steps,
+            kinetic_energy_j: self.kinetic_energy_j,
+            max_speed_m_per_s: self.max_speed_m_per_s,
+            deposited: self.deposited,
+        };
+        loop {
+            let threads = self.team_size();
+            let n = self.particles.len();
+            let p = &mut self.particles;
+            let kinematics = team::Kinematics::new(&p.position, &p.velocity, &p.omega);
+            let records = team::PairRecords::new(&self.neighbours.history);
+            let mut owns = Vec::with_capacity(threads);
+            {
+                let (mut force, mut torque) = (&mut p.force[..], &mut p.torque[..]);
+                let (mut rolling, mut contacts) = (&mut p.rolling[..], &mut p.contacts[..]);
+                let mut wall_history = &mut p.wall_history[..];
+                for range in team::particle_ranges(&self.neighbours, n, threads) {
+                    let len = range.len();
+                    let (f, f_rest) = force.split_at_mut(len);
+                    let (t, t_rest) = torque.split_at_mut(len);
+                    let (r, r_rest) = rolling.split_at_mut(len);
+                    let (c, c_rest) = contacts.split_at_mut(len);
+                    let (w, w_rest) = wall_history.split_at_mut(len);
+                    owns.push(team::Own {
+                        range,
+                        force: f,
+                        torque: t,
+                        rolling: r,
+                        contacts: c,
+                        wall_history: w,
+                    });
+                    (force, torque, rolling, contacts, wall_history) = (f_rest, t_rest, r_rest, c_rest, w_rest);
+                }
+            }
+            let shared = team::Team {
+                kinematics: &kinematics,
+                pairs: &records,
+                list: &self.neighbours,
+                radius: &p.radius,
+                mass: &p.mass,
+                inverse_mass: &p.inverse_mass,
+                inverse_inertia: &p.inverse_inertia,
+                charge_per_field: &p.charge_per_field,
+                material: self.scene.material,
+                constants: self.constants,
+                field: self.scene.field,
+                settle_steps: self.scene.run.settle_steps,
+                max_overlap_fraction: self.scene.run.max_overlap_fraction,
+                kinetic_budget_j: 2.0 * (self.constants.energy_budget_j + self.initial_kinetic_j),
+                list_stale: self.neighbours.reference.len() != n,
+                threads,
+            };
+            let (end, after) = team::run_segment(
+                shared,
+                owns,
+                start,
+                goal,
+                clock,
+                reporter.as_mut().map(|r| team::Reporter {
+                    cancel: r.cancel,
+                    progress: &mut *r.progress,
+                    history: &mut *r.history,
+                }),
             );
-        }
-        self.pair_pass()?;
-        self.steps += 1;
-        self.time_s += self.constants.dt_s;
-        self.particle_pass(true)
-    }
-
-    /// Every listed pair's forces at the current positions (with the
-    /// half-step velocities), updating the contact histories. Parallel over
-    /// fixed chunks of rows; each pair writes only its own record.
-    fn pair_pass(&mut self) -> Result<(), DemError> {
-        let n = self.particles.len();
-        let dt = self.constants.dt_s;
-        let material = self.scene.material;
-        let constants = self.constants;
-        let particles = &self.particles;
-        let list = &mut self.neighbours;
-        let pairs = list.partners.len();
-        if self.pair_output.len() != pairs {
-            self.pair_output.resize(pairs, PairOutput::default());
-        }
-        let chunk = n.div_ceil(self.chunks).max(1);
-        // Split the pair records at row boundaries so each chunk owns its rows.
-        let mut pieces: Vec<ChunkRecords> = Vec::with_capacity(self.chunks);
-        let mut history: &mut [[f64; 3]] = &mut list.history;
-        let mut output: &mut [PairOutput] = &mut self.pair_output;
-        let mut consumed = 0;
-        for k in 0..self.chunks {
-            let end = list.offsets[((k + 1) * chunk).min(n)];
-            let (h, h_rest) = history.split_at_mut(end - consumed);
-            let (o, o_rest) = output.split_at_mut(end - consumed);
-            pieces.push((k, h, o));
-            history = h_rest;
-            output = o_rest;
-            consumed = end;
-        }
-        let offsets = &list.offsets;
-        let partners = &list.partners;
-        let tangent_ratio = (2.0 - material.poisson_ratio) / (2.0 * (1.0 - material.poisson_ratio));
-        let worst = pieces
-            .into_par_iter()
-            .map(|(k, history, output)| {
-                let mut worst = (0.0f64, 0usize);
-                let first_row = (k * chunk).min(n);
-                let last_row = ((k + 1) * chunk).min(n);
-                let base = offsets[first_row];
-                for i in first_row..last_row {
-                    let xi = particles.position[i];
-                    let ri = particles.radius[i];
-                    for pair in offsets[i]..offsets[i + 1] {
-                        let j = partners[pair] as usize;
-                        let xj = particles.position[j];
-                        let rj = particles.radius[j];
-                        let d = [
-                            periodic(xj[0] - xi[0], constants.side_x_m),
-                            xj[1] - xi[1],
-                            periodic(xj[2] - xi[2], constants.side_z_m),
-                        ];
-                        let distance_sq = dot(d, d);
-                        let reach = ri + rj + constants.vdw_cutoff_m;
-                        let record = &mut history[pair - base];
-                        let out = &mut output[pair - base];
-                        if distance_sq >= reach * reach {
-                            *record = [0.0; 3];
-                            out.active = 0;
-                            continue;
-                        }
-                        let distance = distance_sq.sqrt();
-                        let normal = scale(d, 1.0 / distance);
-                        let gap = distance - ri - rj;
-                        let mut force_on_i = [0.0; 3];
-                        if material.hamaker_j > 0.0 && gap < constants.vdw_cutoff_m {
-                            let attraction =
-                                forces::vdw_spheres(material.hamaker_j, ri, rj, gap.max(material.minimum_separation_m));
-                            force_on_i = scale(normal, attraction);
-                        }
-                        *out = PairOutput {
-                            active: 1,
-                            ..PairOutput::default()
-                        };
-                        if gap < 0.0 {
-                            let overlap = -gap;
-                            let ratio = overlap / ri.min(rj);
-                            if ratio > worst.0 {
-                                worst = (ratio, i);
-                            }
-                            let contact = pair_contact(
-                                particles,
-                                i,
-                                j,
-                                normal,
-                                overlap,
-                                record,
-                                dt,
-                                &material,
-                                &constants,
-                                tangent_ratio,
-                            );
-                            sub(&mut force_on_i, scale(normal, contact.normal));
-                            add(&mut force_on_i, contact.tangential);
-                            let twist = cross(normal, contact.tangential);
-                            out.torque_i = scale(twist, ri);
-                            out.torque_j = scale(twist, rj);
-                            out.rolling = [
-                                material.rolling_friction * ri * contact.normal.abs(),
-                                material.rolling_friction * rj * contact.normal.abs(),
-                            ];
-                            out.touching = 1;
-                        } else {
-                            *record = [0.0; 3];
-                        }
-                        out.force_i = force_on_i;
-                    }
-                }
-                worst
-            })
-            .reduce(|| (0.0, 0), |a, b| if b.0 > a.0 { b } else { a });
-        self.check_overlap(worst)
-    }
-
-    fn check_overlap(&self, (ratio, particle): (f64, usize)) -> Result<(), DemError> {
-        if ratio > self.scene.run.max_overlap_fraction {
-            return Err(DemError::Unstable {
-                step: self.steps,
-                particle,
-                reason: format!(
-                    "an overlap of {:.1} % of its radius exceeds the limit of {:.1} % (run.max_overlap_fraction)",
-                    100.0 * ratio,
-                    100.0 * self.scene.run.max_overlap_fraction
-                ),
-            });
-        }
-        Ok(())
-    }
-
-    /// Per particle: gathers the pair forces (its rows as i, the transpose
-    /// as j, each in ascending pair order, so the sum does not depend on
-    /// the threads), adds the plate and the field, and, when `kick`, gives
-    /// the second half kick and measures kinetic energy, speed and contacts.
-    fn particle_pass(&mut self, kick_after: bool) -> Result<(), DemError> {
-        let material = self.scene.material;
-        let constants = self.constants;
-        let field = self.scene.field;
-        let dt = constants.dt_s;
-        let half = 0.5 * dt;
-        let tangent_ratio = (2.0 - material.poisson_ratio) / (2.0 * (1.0 - material.poisson_ratio));
-        let list = &self.neighbours;
-        let output = &self.pair_output;
-        let Particles {
-            position,
-            velocity,
-            omega,
-            radius,
-            mass,
-            inverse_mass,
-            inverse_inertia,
-            charge_per_field,
-            force,
-            torque,
-            rolling,
-            contacts,
-            wall_history,
-        } = &mut self.particles;
-        let (position, radius, mass, charge_per_field) = (&*position, &*radius, &*mass, &*charge_per_field);
-        let (inverse_mass, inverse_inertia) = (&*inverse_mass, &*inverse_inertia);
-        let (kinetic, max_speed_sq, deposited, worst_wall, bad) = velocity
-            .par_iter_mut()
-            .zip(omega.par_iter_mut())
-            .zip(force.par_iter_mut().zip(torque.par_iter_mut()))
-            .zip(rolling.par_iter_mut().zip(contacts.par_iter_mut()))
-            .zip(wall_history.par_iter_mut())
-            .enumerate()
-            .map(|(i, ((((v, w), (f, t)), (roll, count)), wall))| {
-                let mut total_f = [0.0; 3];
-                let mut total_t = [0.0; 3];
-                let mut total_roll = 0.0;
-                let mut total_count = 0u32;
-                for out in &output[list.offsets[i]..list.offsets[i + 1]] {
-                    if out.active != 0 {
-                        add(&mut total_f, out.force_i);
-                        add(&mut total_t, out.torque_i);
-                        total_roll += out.rolling[0];
-                        total_count += out.touching;
-                    }
-                }
-                for &pair in &list.by_partner[list.partner_offsets[i]..list.partner_offsets[i + 1]] {
-                    let out = &output[pair as usize];
-                    if out.active != 0 {
-                        sub(&mut total_f, out.force_i);
-                        add(&mut total_t, out.torque_j);
-                        total_roll += out.rolling[1];
-                        total_count += out.touching;
-                    }
-                }
-                let r = radius[i];
-                let x = position[i];
-                let height = x[1];
-                let gap = height - r;
-                // Van der Waals with the plate (sphere-plane limit of 2.7).
-                if material.hamaker_j > 0.0 && gap < constants.vdw_cutoff_m {
-                    total_f[1] -=
-                        forces::vdw_sphere_plate(material.hamaker_j, r, gap.max(material.minimum_separation_m));
-                }
-                let mut overlap_ratio = 0.0;
-                if gap < 0.0 {
-                    let overlap = -gap;
-                    overlap_ratio = overlap / r;
-                    let normal = [0.0, -1.0, 0.0];
-                    let contact = wall_contact(
-                        *v,
-                        *w,
-                        r,
-                        mass[i],
-                        normal,
-                        overlap,
-                        wall,
-                        dt,
-                        &material,
-                        &constants,
-                        tangent_ratio,
+            clock = after;
+            kinematics.store_into(&mut p.position, &mut p.velocity, &mut p.omega);
+            records.store_history_into(&mut self.neighbours.history);
+            self.steps = clock.steps;
+            self.time_s = clock.time_s;
+            self.calm_steps = clock.calm_steps;
+            self.kinetic_energy_j = clock.kinetic_energy_j;
+            self.max_speed_m_per_s = clock.max_speed_m_per_s;
+            self.deposited = clock.deposited;
+            match end {
+                team::End::Rebuild => {
+                    self.neighbours.rebuild(
+                        &self.particles.position,
+                        &self.particles.radius,
+                        &self.geometry,
+                        self.chunks,
                     );
-                    total_f[1] += contact.normal;
-                    add(&mut total_f, contact.tangential);
-                    add(&mut total_t, scale(cross(normal, contact.tangential), r));
-                    total_roll += material.rolling_friction * r * contact.normal.abs();
-                    total_count += 1;
-                } else {
-                    *wall = [0.0; 3];
+                    start = team::Start::Forces;
                 }
-                // Coulomb force and image force towards the plate (3.5), local field.
-                let e_local = local_field(&field, constants.side_x_m, constants.side_z_m, x[0], x[2]);
-                let charge = charge_per_field[i] * e_local;
-                total_f[1] -= charge * e_local;
-                if field.image_force {
-                    total_f[1] -= forces::image_force(charge, height.max(0.5 * r));
+                team::End::Done(status) => return Ok(status),
+                team::End::Failed(error) => return Err(error),
+                team::End::EnergyBudget {
+                    step,
+                    kinetic_j,
+                    budget_j,
+                } => {
+                    let p = &self.particles;
+                    let particle = (0..p.len())
+                        .max_by(|&a, &b| {
+                            dot(p.velocity[a], p.velocity[a]).total_cmp(&dot(p.velocity[b], p.velocity[b]))
+                        })
+                        .unwrap_or(0);
+                    return Err(DemError::Unstable {
+                        step,
+                        particle,
+                        reason: format!(
+                            "kinetic energy {kinetic_j:e} J exceeds twice all the energy the field, cohesion and the initial motion can supply ({budget_j:e} J); the fastest particle is named"
+                        ),
+                    });
                 }
-                *f = total_f;
-                *t = total_t;
-                *roll = total_roll;
-                *count = total_count;
-                if kick_after {
-                    kick(v, w, f, t, inverse_mass[i], inverse_inertia[i], total_roll, half);
-                }
-                let speed_sq = dot(*v, *v);
-                let kinetic = 0.5 * mass[i] * speed_sq + 0.5 * dot(*w, *w) / inverse_inertia[i];
-                let bad = if kinetic.is_finite() && height.is_finite() {
-                    None
-                } else {
-                    Some(i)
-                };
-                (kinetic, speed_sq, usize::from(total_count > 0), (overlap_ratio, i), bad)
-            })
-            .reduce(
-                || (0.0, 0.0, 0, (0.0, 0), None),
-                |a, b| {
-                    (
-                        a.0 + b.0,
-                        a.1.max(b.1),
-                        a.2 + b.2,
-                        if b.3.0 > a.3.0 { b.3 } else { a.3 },
-                        a.4.or(b.4),
-                    )
-                },
-            );
-        self.check_overlap(worst_wall)?;
-        if let Some(particle) = bad {
-            return Err(DemError::Unstable {
-                step: self.steps,
-                particle,
-                reason: "its position or velocity is not a number".to_string(),
-            });
+            }
         }
-        let budget = 2.0 * (self.constants.energy_budget_j + self.initial_kinetic_j);
-        if kick_after && kinetic > budget {
-            let p = &self.particles;
-            let particle = (0..p.len())
-                .max_by(|&a, &b| dot(p.velocity[a], p.velocity[a]).total_cmp(&dot(p.velocity[b], p.velocity[b])))
-                .unwrap_or(0);
-            return Err(DemError::Unstable {
-                step: self.steps,
-                particle,
-                reason: format!(
-                    "kinetic energy {kinetic:e} J exceeds twice all the energy the field, cohesion and the initial motion can supply ({budget:e} J); the fastest particle is named"
-                ),
-            });
-        }
-        self.kinetic_energy_j = kinetic;
-        self.max_speed_m_per_s = max_speed_sq.sqrt();
-        self.deposited = deposited;
-        Ok(())
     }
-
     /// Runs until settled, the time cap, the step count, or cancellation.
     /// `progress` is called every `report_every` steps.
     pub fn run(
@@ -860,41 +635,18 @@ impl Simulation {
         progress: &mut dyn FnMut(&Progress),
         history: &mut Vec<HistorySample>,
     ) -> Result<RunStatus, DemError> {
-        let mut calm_steps = 0u64;
-        let report_every = report_every.max(1);
-        loop {
-            self.step()?;
-            let everyone_down = self.deposited == self.particles.len();
-            if everyone_down && self.max_speed_m_per_s < self.constants.settle_speed {
-                calm_steps += 1;
-            } else {
-                calm_steps = 0;
-            }
-            if self.steps.is_multiple_of(report_every) {
-                let report = self.progress();
-                history.push(HistorySample {
-                    time_s: self.time_s,
-                    kinetic_energy_j: self.kinetic_energy_j,
-                    max_speed_m_per_s: self.max_speed_m_per_s,
-                    deposited: self.deposited,
-                });
-                progress(&report);
-                if cancel.load(Ordering::Relaxed) {
-                    return Ok(RunStatus::Cancelled);
-                }
-            }
-            match fixed_steps {
-                Some(limit) if self.steps >= limit => return Ok(RunStatus::StepsDone),
-                Some(_) => continue,
-                None => {}
-            }
-            if calm_steps >= self.scene.run.settle_steps {
-                return Ok(RunStatus::Settled);
-            }
-            if self.time_s >= self.constants.max_time_s {
-                return Ok(RunStatus::NotSettled);
-            }
-        }
+        self.calm_steps = 0;
+        let goal = team::Goal::Run {
+            fixed_steps,
+            report_every: report_every.max(1),
+        };
+        let reporter = team::Reporter {
+            cancel,
+            progress,
+            history,
+        };
+        let status = self.advance(goal, Some(reporter))?;
+        Ok(status.unwrap_or(RunStatus::StepsDone))
     }
 
     /// The current progress.
@@ -1097,9 +849,10 @@ fn contact_law(
 
 #[allow(clippy::too_many_arguments)]
 fn pair_contact(
-    particles: &Particles,
-    i: usize,
-    j: usize,
+    [vi, vj]: [[f64; 3]; 2],
+    [wi, wj]: [[f64; 3]; 2],
+    [ri, rj]: [f64; 2],
+    [mi, mj]: [f64; 2],
     normal: [f64; 3],
     overlap: f64,
     history: &mut [f64; 3],
@@ -1108,9 +861,6 @@ fn pair_contact(
     constants: &Constants,
     tangent_ratio: f64,
 ) -> ContactForce {
-    let (ri, rj) = (particles.radius[i], particles.radius[j]);
-    let (vi, vj) = (particles.velocity[i], particles.velocity[j]);
-    let (wi, wj) = (particles.omega[i], particles.omega[j]);
     // i's contact point (x_i + R_i n) relative to j's (x_j - R_j n):
     // v_i - v_j + (R_i w_i + R_j w_j) x n.
     let spin = [
@@ -1125,7 +875,6 @@ fn pair_contact(
         vi[2] - vj[2] + turn[2],
     ];
     let reduced_radius = ri * rj / (ri + rj);
-    let (mi, mj) = (particles.mass[i], particles.mass[j]);
     contact_law(
         relative,
         normal,

@@ -7,7 +7,7 @@
 )]
 
 use super::*;
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 const R: f64 = 5e-6;
 
@@ -422,40 +422,51 @@ fn an_overlap_beyond_the_limit_stops_the_run_naming_step_and_particle() {
     assert!(*step > 0 && reason.contains("overlap"), "{error}");
 }
 
-fn small_run(threads: usize, steps: u64) -> Vec<[f64; 3]> {
+/// 800 particles (enough for a team of three workers, see `team_size`) for
+/// `steps` steps, by `run` or by single `step` calls.
+fn small_run(threads: usize, steps: u64, single_steps: bool) -> Vec<[f64; 3]> {
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
     pool.install(|| {
         let mut scene = DemScene::default();
-        scene.particles = 300;
+        scene.particles = 800;
         scene.field.field_v_per_m = 1e5;
         let mut sim = Simulation::new(scene).unwrap();
-        for _ in 0..steps {
-            sim.step().unwrap();
+        if single_steps {
+            for _ in 0..steps {
+                sim.step().unwrap();
+            }
+        } else {
+            let status = sim
+                .run(Some(steps), 500, &AtomicBool::new(false), &mut |_| {}, &mut Vec::new())
+                .unwrap();
+            assert_eq!(status, RunStatus::StepsDone);
         }
+        assert_eq!(sim.steps, steps);
+        assert!(sim.neighbours.builds > 1, "the run crossed list rebuilds");
         sim.particles.position.clone()
     })
+}
+
+fn bits(positions: &[[f64; 3]]) -> Vec<[u64; 3]> {
+    positions.iter().map(|p| p.map(f64::to_bits)).collect()
 }
 
 #[test]
 fn same_scene_seed_and_threads_give_bit_identical_runs() {
     for threads in [1, 2] {
-        let a = small_run(threads, 3000);
-        let b = small_run(threads, 3000);
-        let identical = a
-            .iter()
-            .zip(&b)
-            .all(|(p, q)| p.iter().zip(q).all(|(x, y)| x.to_bits() == y.to_bits()));
-        assert!(identical, "{threads} threads");
+        assert_eq!(
+            bits(&small_run(threads, 3000, false)),
+            bits(&small_run(threads, 3000, false)),
+            "{threads} threads"
+        );
     }
-    // Every sum runs in pair order, whatever the schedule: even the thread
-    // count does not change a bit.
-    let one = small_run(1, 3000);
-    let two = small_run(2, 3000);
-    assert!(
-        one.iter()
-            .zip(&two)
-            .all(|(p, q)| p.iter().zip(q).all(|(x, y)| x.to_bits() == y.to_bits()))
-    );
+    // Every sum runs in pair order, whatever worker did what: even the
+    // thread count does not change a bit (three workers on two cores too),
+    // nor does stepping one step at a time.
+    let one = bits(&small_run(1, 3000, false));
+    assert_eq!(one, bits(&small_run(2, 3000, false)));
+    assert_eq!(one, bits(&small_run(3, 3000, false)));
+    assert_eq!(one, bits(&small_run(2, 3000, true)));
 }
 
 #[test]

@@ -1,0 +1,881 @@
+//! The step loop on a team of worker threads that live for a whole segment
+//! of steps (until the neighbour list must be rebuilt or the run stops) and
+//! meet at spin barriers between the phases of a step.
+//!
+//! Why not one rayon region per phase: on this project's 2-core virtual
+//! machines a rayon fork-join costs 30-45 us (a sleeping worker has to be
+//! woken, and the owner often finishes the whole region alone before it
+//! arrives), against 100-400 us of work per phase at N = 3500. The second
+//! thread then bought 10-20 % instead of nearly 2x. A spin barrier costs
+//! about a microsecond.
+//!
+//! Data that one worker writes and others read in a later phase (positions,
+//! velocities and spins; each pair's history and output) lives in atomics
+//! with relaxed loads and stores, which are plain moves on x86-64; the
+//! barrier's acquire/release orders them. Data a worker alone touches (its
+//! particles' forces, torques, rolling sums, contact counts and plate
+//! histories) is handed to it as `&mut` slices. No `unsafe`.
+//!
+//! Every sum is taken in a fixed order that does not depend on which worker
+//! did what: each pair is computed alone, and each particle gathers its
+//! pairs in ascending pair order. The result is bit-identical on any number
+//! of threads and to the rayon version this replaced.
+
+use std::ops::Range;
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+
+use super::neighbours::{NeighbourList, periodic, wrap};
+use super::{
+    Constants, DemError, FieldSpec, HistorySample, Material, Progress, RunStatus, add, cross, dot, forces, kick,
+    local_field, scale, sub,
+};
+
+/// Words per particle in the shared kinematics: position, velocity, spin.
+const KINEMATIC_WORDS: usize = 9;
+const RELAXED: Ordering = Ordering::Relaxed;
+
+/// Position, velocity and spin of every particle, shared by the workers.
+pub(super) struct Kinematics {
+    words: Vec<AtomicU64>,
+}
+
+impl Kinematics {
+    pub(super) fn new(position: &[[f64; 3]], velocity: &[[f64; 3]], omega: &[[f64; 3]]) -> Kinematics {
+        let mut words = Vec::with_capacity(position.len() * KINEMATIC_WORDS);
+        for ((x, v), w) in position.iter().zip(velocity).zip(omega) {
+            for value in x.iter().chain(v).chain(w) {
+                words.push(AtomicU64::new(value.to_bits()));
+            }
+        }
+        Kinematics { words }
+    }
+
+    #[inline]
+    fn get(&self, i: usize, field: usize) -> [f64; 3] {
+        let base = i * KINEMATIC_WORDS + 3 * field;
+        [
+            f64::from_bits(self.words[base].load(RELAXED)),
+            f64::from_bits(self.words[base + 1].load(RELAXED)),
+            f64::from_bits(self.words[base + 2].load(RELAXED)),
+        ]
+    }
+
+    #[inline]
+    fn set(&self, i: usize, field: usize, value: [f64; 3]) {
+        let base = i * KINEMATIC_WORDS + 3 * field;
+        for (k, v) in value.iter().enumerate() {
+            self.words[base + k].store(v.to_bits(), RELAXED);
+        }
+    }
+
+    #[inline]
+    pub(super) fn position(&self, i: usize) -> [f64; 3] {
+        self.get(i, 0)
+    }
+    #[inline]
+    pub(super) fn velocity(&self, i: usize) -> [f64; 3] {
+        self.get(i, 1)
+    }
+    #[inline]
+    pub(super) fn omega(&self, i: usize) -> [f64; 3] {
+        self.get(i, 2)
+    }
+
+    /// Copies the state back into plain vectors.
+    pub(super) fn store_into(&self, position: &mut [[f64; 3]], velocity: &mut [[f64; 3]], omega: &mut [[f64; 3]]) {
+        for i in 0..position.len() {
+            position[i] = self.get(i, 0);
+            velocity[i] = self.get(i, 1);
+            omega[i] = self.get(i, 2);
+        }
+    }
+}
+
+/// One pair's output words: force on i (3), `n x F_t` (3), `|F_n|` for
+/// the rolling friction, flags (bit 0 active, bit 1 touching). One cache
+/// line, so the gather of a partner's pair touches one line.
+#[repr(align(64))]
+#[derive(Default)]
+struct OutputLine([AtomicU64; 8]);
+
+/// Each listed pair's contact history and what it contributes.
+pub(super) struct PairRecords {
+    history: Vec<[AtomicU64; 3]>,
+    output: Vec<OutputLine>,
+}
+
+/// One pair's contribution, as the gather reads it.
+struct PairOutput {
+    force_i: [f64; 3],
+    /// `n x F_t`; the torque on i is this times R_i, on j times R_j.
+    twist: [f64; 3],
+    /// `|F_n|` when touching, else zero.
+    normal_abs: f64,
+    active: bool,
+    touching: bool,
+}
+
+impl PairRecords {
+    pub(super) fn new(history: &[[f64; 3]]) -> PairRecords {
+        PairRecords {
+            history: history.iter().map(|h| h.map(|v| AtomicU64::new(v.to_bits()))).collect(),
+            output: (0..history.len()).map(|_| OutputLine::default()).collect(),
+        }
+    }
+
+    #[inline]
+    fn history(&self, pair: usize) -> [f64; 3] {
+        let h = &self.history[pair];
+        [
+            f64::from_bits(h[0].load(RELAXED)),
+            f64::from_bits(h[1].load(RELAXED)),
+            f64::from_bits(h[2].load(RELAXED)),
+        ]
+    }
+
+    #[inline]
+    fn set_history(&self, pair: usize, value: [f64; 3]) {
+        for (word, v) in self.history[pair].iter().zip(value) {
+            word.store(v.to_bits(), RELAXED);
+        }
+    }
+
+    #[inline]
+    fn set_inactive(&self, pair: usize) {
+        self.output[pair].0[7].store(0, RELAXED);
+    }
+
+    #[inline]
+    fn set_output(&self, pair: usize, out: &PairOutput) {
+        let line = &self.output[pair].0;
+        let values = [
+            out.force_i[0],
+            out.force_i[1],
+            out.force_i[2],
+            out.twist[0],
+            out.twist[1],
+            out.twist[2],
+            out.normal_abs,
+        ];
+        for (word, v) in line.iter().zip(values) {
+            word.store(v.to_bits(), RELAXED);
+        }
+        line[7].store(u64::from(out.active) | (u64::from(out.touching) << 1), RELAXED);
+    }
+
+    /// The pair's output, or None when it exerts no force.
+    #[inline]
+    fn output(&self, pair: usize) -> Option<PairOutput> {
+        let line = &self.output[pair].0;
+        let flags = line[7].load(RELAXED);
+        if flags & 1 == 0 {
+            return None;
+        }
+        let word = |k: usize| f64::from_bits(line[k].load(RELAXED));
+        Some(PairOutput {
+            force_i: [word(0), word(1), word(2)],
+            twist: [word(3), word(4), word(5)],
+            normal_abs: word(6),
+            active: true,
+            touching: flags & 2 != 0,
+        })
+    }
+
+    /// Copies the histories back.
+    pub(super) fn store_history_into(&self, history: &mut [[f64; 3]]) {
+        for (pair, h) in history.iter_mut().enumerate() {
+            *h = self.history(pair);
+        }
+    }
+}
+
+/// The workers' particle ranges, contiguous and balanced by an estimate of
+/// the particle pass's cost: a pair gathered from the particle's own row is
+/// read in sequence, one gathered as partner is a scattered read that
+/// costs about four times as much (measured on the benchmark bed).
+pub(super) fn particle_ranges(list: &NeighbourList, n: usize, threads: usize) -> Vec<Range<usize>> {
+    let cost = |i: usize| -> usize {
+        let rows = list
+            .offsets
+            .get(i + 1)
+            .zip(list.offsets.get(i))
+            .map_or(0, |(b, a)| b - a);
+        let partners = list
+            .partner_offsets
+            .get(i + 1)
+            .zip(list.partner_offsets.get(i))
+            .map_or(0, |(b, a)| b - a);
+        8 + rows + 4 * partners
+    };
+    let total: usize = (0..n).map(cost).sum();
+    let mut ranges = Vec::with_capacity(threads);
+    let (mut start, mut i, mut done) = (0, 0, 0);
+    for k in 1..=threads {
+        let target = total * k / threads;
+        while i < n && (done < target || k == threads) {
+            done += cost(i);
+            i += 1;
+        }
+        ranges.push(start..i);
+        start = i;
+    }
+    ranges
+}
+
+/// A barrier that spins (then yields, so an oversubscribed machine is not
+/// starved) instead of sleeping.
+struct SpinBarrier {
+    arrived: AtomicUsize,
+    generation: AtomicUsize,
+    threads: usize,
+}
+
+impl SpinBarrier {
+    fn new(threads: usize) -> SpinBarrier {
+        SpinBarrier {
+            arrived: AtomicUsize::new(0),
+            generation: AtomicUsize::new(0),
+            threads,
+        }
+    }
+
+    fn wait(&self) {
+        if self.threads <= 1 {
+            return;
+        }
+        let generation = self.generation.load(Ordering::Acquire);
+        if self.arrived.fetch_add(1, Ordering::AcqRel) + 1 == self.threads {
+            self.arrived.store(0, RELAXED);
+            self.generation.fetch_add(1, Ordering::Release);
+        } else {
+            let mut spins = 0u32;
+            while self.generation.load(Ordering::Acquire) == generation {
+                if spins < 20_000 {
+                    std::hint::spin_loop();
+                    spins += 1;
+                } else {
+                    std::thread::yield_now();
+                }
+            }
+        }
+    }
+}
+
+/// What a worker tells the others after each phase, padded to its own
+/// cache lines.
+#[repr(align(128))]
+#[derive(Default)]
+struct Slot {
+    pair_worst_ratio: AtomicU64,
+    pair_worst_particle: AtomicU64,
+    kinetic: AtomicU64,
+    max_speed_sq: AtomicU64,
+    deposited: AtomicU64,
+    wall_worst_ratio: AtomicU64,
+    wall_worst_particle: AtomicU64,
+    /// Lowest non-finite particle + 1, or 0.
+    bad: AtomicU64,
+    moved_sq: AtomicU64,
+}
+
+fn load_f64(a: &AtomicU64) -> f64 {
+    f64::from_bits(a.load(RELAXED))
+}
+fn store_f64(a: &AtomicU64, v: f64) {
+    a.store(v.to_bits(), RELAXED);
+}
+
+/// Where a segment starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Start {
+    /// First half kick and drift, then forces.
+    Drift,
+    /// Forces (after a rebuild, or the initial evaluation).
+    Forces,
+}
+
+/// How far to go.
+#[derive(Debug, Clone, Copy)]
+pub(super) enum Goal {
+    /// Forces only, no kick, no step counted (the evaluation before the first step).
+    Initial,
+    /// Exactly one step.
+    OneStep,
+    /// The run control of [`super::Simulation::run`].
+    Run {
+        fixed_steps: Option<u64>,
+        report_every: u64,
+    },
+}
+
+/// The counters of a run, advanced identically by every worker.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct Clock {
+    pub steps: u64,
+    pub time_s: f64,
+    pub calm_steps: u64,
+    pub kinetic_energy_j: f64,
+    pub max_speed_m_per_s: f64,
+    pub deposited: usize,
+}
+
+/// How a segment ended.
+#[derive(Debug, Clone, PartialEq)]
+pub(super) enum End {
+    /// A particle moved half the skin: rebuild and go on from the forces.
+    Rebuild,
+    /// The goal is reached (with the run's status for `Goal::Run`).
+    Done(Option<RunStatus>),
+    /// Kinetic energy beyond the budget: the caller names the fastest particle.
+    EnergyBudget { step: u64, kinetic_j: f64, budget_j: f64 },
+    /// Any other instability.
+    Failed(DemError),
+}
+
+/// Everything the workers share for one segment.
+pub(super) struct Team<'a> {
+    pub kinematics: &'a Kinematics,
+    pub pairs: &'a PairRecords,
+    pub list: &'a NeighbourList,
+    pub radius: &'a [f64],
+    pub mass: &'a [f64],
+    pub inverse_mass: &'a [f64],
+    pub inverse_inertia: &'a [f64],
+    pub charge_per_field: &'a [f64],
+    pub material: Material,
+    pub constants: Constants,
+    pub field: FieldSpec,
+    pub settle_steps: u64,
+    pub max_overlap_fraction: f64,
+    /// `2 (energy budget + initial kinetic energy)` [J].
+    pub kinetic_budget_j: f64,
+    /// Whether the list is stale whatever the displacements (new particles).
+    pub list_stale: bool,
+    pub threads: usize,
+}
+
+/// A worker's own particles and their per-particle state.
+pub(super) struct Own<'a> {
+    pub range: Range<usize>,
+    pub force: &'a mut [[f64; 3]],
+    pub torque: &'a mut [[f64; 3]],
+    pub rolling: &'a mut [f64],
+    pub contacts: &'a mut [u32],
+    pub wall_history: &'a mut [[f64; 3]],
+}
+
+/// The thread 0 side effects: progress reports and the history.
+pub(super) struct Reporter<'a> {
+    pub cancel: &'a AtomicBool,
+    pub progress: &'a mut dyn FnMut(&Progress),
+    pub history: &'a mut Vec<HistorySample>,
+}
+
+struct Shared<'a> {
+    team: Team<'a>,
+    barrier: SpinBarrier,
+    slots: Vec<Slot>,
+    /// Row boundaries of the pair blocks, taken in turn through `next_block`.
+    blocks: Vec<usize>,
+    next_block: AtomicUsize,
+    cancelled: AtomicBool,
+    tangent_ratio: f64,
+}
+
+/// Runs one segment on `team.threads` workers (the calling thread is
+/// worker 0). `owns` are the workers' particle slices, in order.
+pub(super) fn run_segment(
+    team: Team<'_>,
+    owns: Vec<Own<'_>>,
+    start: Start,
+    goal: Goal,
+    clock: Clock,
+    reporter: Option<Reporter<'_>>,
+) -> (End, Clock) {
+    let threads = team.threads.max(1);
+    let n = team.radius.len();
+    let pairs = team.list.partners.len();
+    // Blocks of rows holding about equal numbers of pairs: a half list puts
+    // most pairs in the low rows, so equal row counts would not balance.
+    let block_count = (16 * threads).min(n.max(1));
+    let mut blocks = Vec::with_capacity(block_count + 1);
+    blocks.push(0);
+    for b in 1..block_count {
+        let target = if pairs > 0 { b * pairs / block_count } else { 0 };
+        let row = if pairs > 0 {
+            team.list.offsets[..n].partition_point(|&o| o < target)
+        } else {
+            b * n / block_count
+        };
+        blocks.push(row.max(*blocks.last().unwrap_or(&0)));
+    }
+    blocks.push(n);
+    let tangent_ratio = (2.0 - team.material.poisson_ratio) / (2.0 * (1.0 - team.material.poisson_ratio));
+    let shared = Shared {
+        team,
+        barrier: SpinBarrier::new(threads),
+        slots: (0..threads).map(|_| Slot::default()).collect(),
+        blocks,
+        next_block: AtomicUsize::new(0),
+        cancelled: AtomicBool::new(false),
+        tangent_ratio,
+    };
+    let mut owns = owns.into_iter();
+    let Some(first) = owns.next() else {
+        return (End::Done(None), clock);
+    };
+    if threads == 1 {
+        return worker(&shared, 0, first, start, goal, clock, reporter);
+    }
+    std::thread::scope(|scope| {
+        let shared = &shared;
+        let others: Vec<_> = owns
+            .enumerate()
+            .map(|(k, own)| scope.spawn(move || worker(shared, k + 1, own, start, goal, clock, None)))
+            .collect();
+        let result = worker(shared, 0, first, start, goal, clock, reporter);
+        for handle in others {
+            // A worker that panicked would have left the others spinning, so
+            // reaching here means each finished; its end equals worker 0's.
+            let other = handle.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+            debug_assert_eq!(other.0, result.0);
+        }
+        result
+    })
+}
+
+#[allow(clippy::too_many_arguments)]
+fn worker(
+    shared: &Shared<'_>,
+    me: usize,
+    mut own: Own<'_>,
+    start: Start,
+    goal: Goal,
+    mut clock: Clock,
+    mut reporter: Option<Reporter<'_>>,
+) -> (End, Clock) {
+    let team = &shared.team;
+    let skin = team.constants.skin_m;
+    let mut at = start;
+    loop {
+        if at == Start::Drift {
+            let moved = kick_and_drift(shared, &mut own);
+            store_f64(&shared.slots[me].moved_sq, moved);
+            shared.barrier.wait();
+            let moved = shared.slots.iter().map(|s| load_f64(&s.moved_sq)).fold(0.0, f64::max);
+            if moved > 0.25 * skin * skin || team.list_stale {
+                return (End::Rebuild, clock);
+            }
+        }
+        at = Start::Drift;
+
+        // Pair forces, blocks of rows taken in turn.
+        let (ratio, particle) = pair_pass(shared);
+        store_f64(&shared.slots[me].pair_worst_ratio, ratio);
+        shared.slots[me].pair_worst_particle.store(particle as u64, RELAXED);
+        shared.barrier.wait();
+        let (ratio, particle) = worst(shared.slots.iter().map(|s| {
+            (
+                load_f64(&s.pair_worst_ratio),
+                s.pair_worst_particle.load(RELAXED) as usize,
+            )
+        }));
+        if let Err(e) = check_overlap(team, clock.steps, ratio, particle) {
+            return (End::Failed(e), clock);
+        }
+
+        // Gather, plate, field, second half kick.
+        let kick_after = !matches!(goal, Goal::Initial);
+        let stats = particle_pass(shared, &mut own, kick_after);
+        let slot = &shared.slots[me];
+        store_f64(&slot.kinetic, stats.kinetic);
+        store_f64(&slot.max_speed_sq, stats.max_speed_sq);
+        slot.deposited.store(stats.deposited as u64, RELAXED);
+        store_f64(&slot.wall_worst_ratio, stats.wall_worst.0);
+        slot.wall_worst_particle.store(stats.wall_worst.1 as u64, RELAXED);
+        slot.bad.store(stats.bad.map_or(0, |b| b as u64 + 1), RELAXED);
+        shared.barrier.wait();
+        // Every worker combines the slots in worker order, so all agree.
+        let mut kinetic = 0.0;
+        let mut max_speed_sq = 0.0f64;
+        let mut deposited = 0usize;
+        let mut bad = None;
+        for s in &shared.slots {
+            kinetic += load_f64(&s.kinetic);
+            max_speed_sq = max_speed_sq.max(load_f64(&s.max_speed_sq));
+            deposited += s.deposited.load(RELAXED) as usize;
+            let b = s.bad.load(RELAXED);
+            if bad.is_none() && b > 0 {
+                bad = Some(b as usize - 1);
+            }
+        }
+        let (wall_ratio, wall_particle) = worst(shared.slots.iter().map(|s| {
+            (
+                load_f64(&s.wall_worst_ratio),
+                s.wall_worst_particle.load(RELAXED) as usize,
+            )
+        }));
+        if me == 0 {
+            // Nobody is in the pair pass until the next barrier.
+            shared.next_block.store(0, RELAXED);
+        }
+        if kick_after {
+            clock.steps += 1;
+            clock.time_s += team.constants.dt_s;
+        }
+        if let Err(e) = check_overlap(team, clock.steps, wall_ratio, wall_particle) {
+            return (End::Failed(e), clock);
+        }
+        if let Some(particle) = bad {
+            return (
+                End::Failed(DemError::Unstable {
+                    step: clock.steps,
+                    particle,
+                    reason: "its position or velocity is not a number".to_string(),
+                }),
+                clock,
+            );
+        }
+        if kick_after && kinetic > team.kinetic_budget_j {
+            return (
+                End::EnergyBudget {
+                    step: clock.steps,
+                    kinetic_j: kinetic,
+                    budget_j: team.kinetic_budget_j,
+                },
+                clock,
+            );
+        }
+        clock.kinetic_energy_j = kinetic;
+        clock.max_speed_m_per_s = max_speed_sq.sqrt();
+        clock.deposited = deposited;
+        let (fixed_steps, report_every) = match goal {
+            Goal::Initial | Goal::OneStep => return (End::Done(None), clock),
+            Goal::Run {
+                fixed_steps,
+                report_every,
+            } => (fixed_steps, report_every.max(1)),
+        };
+
+        // Run control, as every worker sees the same counters.
+        let everyone_down = clock.deposited == team.radius.len();
+        if everyone_down && clock.max_speed_m_per_s < team.constants.settle_speed {
+            clock.calm_steps += 1;
+        } else {
+            clock.calm_steps = 0;
+        }
+        if clock.steps.is_multiple_of(report_every) {
+            if let Some(r) = reporter.as_mut() {
+                r.history.push(HistorySample {
+                    time_s: clock.time_s,
+                    kinetic_energy_j: clock.kinetic_energy_j,
+                    max_speed_m_per_s: clock.max_speed_m_per_s,
+                    deposited: clock.deposited,
+                });
+                (r.progress)(&Progress {
+                    steps: clock.steps,
+                    simulated_time_s: clock.time_s,
+                    deposited: clock.deposited,
+                    particles: team.radius.len(),
+                    kinetic_energy_j: clock.kinetic_energy_j,
+                    max_speed_m_per_s: clock.max_speed_m_per_s,
+                    expected_fraction: (clock.time_s / team.constants.expected_time_s).min(1.0),
+                });
+                shared.cancelled.store(r.cancel.load(RELAXED), RELAXED);
+            }
+            shared.barrier.wait();
+            if shared.cancelled.load(RELAXED) {
+                return (End::Done(Some(RunStatus::Cancelled)), clock);
+            }
+        }
+        match fixed_steps {
+            Some(limit) if clock.steps >= limit => return (End::Done(Some(RunStatus::StepsDone)), clock),
+            Some(_) => continue,
+            None => {}
+        }
+        if clock.calm_steps >= team.settle_steps {
+            return (End::Done(Some(RunStatus::Settled)), clock);
+        }
+        if clock.time_s >= team.constants.max_time_s {
+            return (End::Done(Some(RunStatus::NotSettled)), clock);
+        }
+    }
+}
+
+/// The largest ratio, the first particle among equals (worker order is
+/// index order).
+fn worst(items: impl Iterator<Item = (f64, usize)>) -> (f64, usize) {
+    items.fold((0.0, 0), |a, b| if b.0 > a.0 { b } else { a })
+}
+
+fn check_overlap(team: &Team<'_>, step: u64, ratio: f64, particle: usize) -> Result<(), DemError> {
+    if ratio > team.max_overlap_fraction {
+        return Err(DemError::Unstable {
+            step,
+            particle,
+            reason: format!(
+                "an overlap of {:.1} % of its radius exceeds the limit of {:.1} % (run.max_overlap_fraction)",
+                100.0 * ratio,
+                100.0 * team.max_overlap_fraction
+            ),
+        });
+    }
+    Ok(())
+}
+
+/// The first half kick and the drift of the worker's particles; returns
+/// their largest squared displacement since the list was built.
+fn kick_and_drift(shared: &Shared<'_>, own: &mut Own<'_>) -> f64 {
+    let team = &shared.team;
+    let dt = team.constants.dt_s;
+    let half = 0.5 * dt;
+    let (sx, sz) = (team.constants.side_x_m, team.constants.side_z_m);
+    let kin = team.kinematics;
+    let reference = &team.list.reference;
+    let mut moved = 0.0f64;
+    for (k, i) in own.range.clone().enumerate() {
+        let mut v = kin.velocity(i);
+        let mut w = kin.omega(i);
+        kick(
+            &mut v,
+            &mut w,
+            &own.force[k],
+            &own.torque[k],
+            team.inverse_mass[i],
+            team.inverse_inertia[i],
+            own.rolling[k],
+            half,
+        );
+        let mut x = kin.position(i);
+        x[0] = wrap(x[0] + dt * v[0], sx);
+        x[1] += dt * v[1];
+        x[2] = wrap(x[2] + dt * v[2], sz);
+        kin.set(i, 0, x);
+        kin.set(i, 1, v);
+        kin.set(i, 2, w);
+        if let Some(r) = reference.get(i) {
+            let dx = periodic(x[0] - r[0], sx);
+            let dy = x[1] - r[1];
+            let dz = periodic(x[2] - r[2], sz);
+            moved = moved.max(dx * dx + dy * dy + dz * dz);
+        }
+    }
+    moved
+}
+
+/// Every listed pair's forces at the current positions (with the
+/// half-step velocities), updating the contact histories. Returns the
+/// largest overlap ratio and its row particle.
+fn pair_pass(shared: &Shared<'_>) -> (f64, usize) {
+    let team = &shared.team;
+    let list = team.list;
+    let kin = team.kinematics;
+    let records = team.pairs;
+    let material = team.material;
+    let constants = team.constants;
+    let dt = constants.dt_s;
+    let mut worst = (0.0f64, 0usize);
+    let block_count = shared.blocks.len() - 1;
+    loop {
+        let block = shared.next_block.fetch_add(1, RELAXED);
+        if block >= block_count {
+            break;
+        }
+        for i in shared.blocks[block]..shared.blocks[block + 1] {
+            let xi = kin.position(i);
+            let ri = team.radius[i];
+            for pair in list.offsets[i]..list.offsets[i + 1] {
+                let j = list.partners[pair] as usize;
+                let xj = kin.position(j);
+                let rj = team.radius[j];
+                let d = [
+                    periodic(xj[0] - xi[0], constants.side_x_m),
+                    xj[1] - xi[1],
+                    periodic(xj[2] - xi[2], constants.side_z_m),
+                ];
+                let distance_sq = dot(d, d);
+                let reach = ri + rj + constants.vdw_cutoff_m;
+                if distance_sq >= reach * reach {
+                    records.set_history(pair, [0.0; 3]);
+                    records.set_inactive(pair);
+                    continue;
+                }
+                let distance = distance_sq.sqrt();
+                let normal = scale(d, 1.0 / distance);
+                let gap = distance - ri - rj;
+                let mut force_on_i = [0.0; 3];
+                if material.hamaker_j > 0.0 && gap < constants.vdw_cutoff_m {
+                    let attraction =
+                        forces::vdw_spheres(material.hamaker_j, ri, rj, gap.max(material.minimum_separation_m));
+                    force_on_i = scale(normal, attraction);
+                }
+                let mut out = PairOutput {
+                    force_i: [0.0; 3],
+                    twist: [0.0; 3],
+                    normal_abs: 0.0,
+                    active: true,
+                    touching: false,
+                };
+                if gap < 0.0 {
+                    let overlap = -gap;
+                    let ratio = overlap / ri.min(rj);
+                    if ratio > worst.0 {
+                        worst = (ratio, i);
+                    }
+                    let mut history = records.history(pair);
+                    let contact = super::pair_contact(
+                        [kin.velocity(i), kin.velocity(j)],
+                        [kin.omega(i), kin.omega(j)],
+                        [ri, rj],
+                        [team.mass[i], team.mass[j]],
+                        normal,
+                        overlap,
+                        &mut history,
+                        dt,
+                        &material,
+                        &constants,
+                        shared.tangent_ratio,
+                    );
+                    records.set_history(pair, history);
+                    sub(&mut force_on_i, scale(normal, contact.normal));
+                    add(&mut force_on_i, contact.tangential);
+                    out.twist = cross(normal, contact.tangential);
+                    out.normal_abs = contact.normal.abs();
+                    out.touching = true;
+                } else {
+                    records.set_history(pair, [0.0; 3]);
+                }
+                out.force_i = force_on_i;
+                records.set_output(pair, &out);
+            }
+        }
+    }
+    worst
+}
+
+/// What one worker's particle pass measured.
+struct ParticleStats {
+    kinetic: f64,
+    max_speed_sq: f64,
+    deposited: usize,
+    wall_worst: (f64, usize),
+    bad: Option<usize>,
+}
+
+/// Per particle: gathers the pair forces (its rows as i, the transpose as
+/// j, each in ascending pair order), adds the plate and the field, and,
+/// when `kick_after`, gives the second half kick.
+fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool) -> ParticleStats {
+    let team = &shared.team;
+    let list = team.list;
+    let kin = team.kinematics;
+    let records = team.pairs;
+    let material = team.material;
+    let constants = team.constants;
+    let field = team.field;
+    let dt = constants.dt_s;
+    let half = 0.5 * dt;
+    let mu_r = material.rolling_friction;
+    let mut stats = ParticleStats {
+        kinetic: 0.0,
+        max_speed_sq: 0.0,
+        deposited: 0,
+        wall_worst: (0.0, 0),
+        bad: None,
+    };
+    for (k, i) in own.range.clone().enumerate() {
+        let r = team.radius[i];
+        let mut total_f = [0.0; 3];
+        let mut total_t = [0.0; 3];
+        let mut total_roll = 0.0;
+        let mut total_count = 0u32;
+        for pair in list.offsets[i]..list.offsets[i + 1] {
+            if let Some(out) = records.output(pair) {
+                add(&mut total_f, out.force_i);
+                add(&mut total_t, scale(out.twist, r));
+                total_roll += mu_r * r * out.normal_abs;
+                total_count += u32::from(out.touching);
+            }
+        }
+        for &pair in &list.by_partner[list.partner_offsets[i]..list.partner_offsets[i + 1]] {
+            if let Some(out) = records.output(pair as usize) {
+                sub(&mut total_f, out.force_i);
+                add(&mut total_t, scale(out.twist, r));
+                total_roll += mu_r * r * out.normal_abs;
+                total_count += u32::from(out.touching);
+            }
+        }
+        let x = kin.position(i);
+        let mut v = kin.velocity(i);
+        let mut w = kin.omega(i);
+        let height = x[1];
+        let gap = height - r;
+        // Van der Waals with the plate (sphere-plane limit of 2.7).
+        if material.hamaker_j > 0.0 && gap < constants.vdw_cutoff_m {
+            total_f[1] -= forces::vdw_sphere_plate(material.hamaker_j, r, gap.max(material.minimum_separation_m));
+        }
+        let mut overlap_ratio = 0.0;
+        if gap < 0.0 {
+            let overlap = -gap;
+            overlap_ratio = overlap / r;
+            let normal = [0.0, -1.0, 0.0];
+            let contact = super::wall_contact(
+                v,
+                w,
+                r,
+                team.mass[i],
+                normal,
+                overlap,
+                &mut own.wall_history[k],
+                dt,
+                &material,
+                &constants,
+                shared.tangent_ratio,
+            );
+            total_f[1] += contact.normal;
+            add(&mut total_f, contact.tangential);
+            add(&mut total_t, scale(cross(normal, contact.tangential), r));
+            total_roll += mu_r * r * contact.normal.abs();
+            total_count += 1;
+        } else {
+            own.wall_history[k] = [0.0; 3];
+        }
+        // Coulomb force and image force towards the plate (3.5), local field.
+        let e_local = local_field(&field, constants.side_x_m, constants.side_z_m, x[0], x[2]);
+        let charge = team.charge_per_field[i] * e_local;
+        total_f[1] -= charge * e_local;
+        if field.image_force {
+            total_f[1] -= forces::image_force(charge, height.max(0.5 * r));
+        }
+        own.force[k] = total_f;
+        own.torque[k] = total_t;
+        own.rolling[k] = total_roll;
+        own.contacts[k] = total_count;
+        if kick_after {
+            kick(
+                &mut v,
+                &mut w,
+                &total_f,
+                &total_t,
+                team.inverse_mass[i],
+                team.inverse_inertia[i],
+                total_roll,
+                half,
+            );
+            kin.set(i, 1, v);
+            kin.set(i, 2, w);
+        }
+        let speed_sq = dot(v, v);
+        let kinetic = 0.5 * team.mass[i] * speed_sq + 0.5 * dot(w, w) / team.inverse_inertia[i];
+        if stats.bad.is_none() && !(kinetic.is_finite() && height.is_finite()) {
+            stats.bad = Some(i);
+        }
+        stats.kinetic += kinetic;
+        stats.max_speed_sq = stats.max_speed_sq.max(speed_sq);
+        stats.deposited += usize::from(total_count > 0);
+        if overlap_ratio > stats.wall_worst.0 {
+            stats.wall_worst = (overlap_ratio, i);
+        }
+    }
+    stats
+}
