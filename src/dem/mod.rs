@@ -218,6 +218,10 @@ pub struct Constants {
     pub side_z_m: f64,
     /// Energy the field can release, an upper bound on kinetic energy [J].
     pub energy_budget_j: f64,
+    /// The pair constants shared by every pair, when all particles are alike.
+    pub uniform_pair: Option<PairConstants>,
+    /// The constants of every particle against the plate, when all are alike.
+    pub uniform_wall: Option<PairConstants>,
 }
 
 /// A half kick of translation and rotation; rolling friction (2.23) as a
@@ -433,10 +437,24 @@ impl Simulation {
                 energy_budget_j += 12.0 * material.hamaker_j * radii[i] / (6.0 * material.minimum_separation_m);
             }
         }
+        let damping_alpha = forces::damping_for_restitution(material.restitution);
+        let alike = particles.radius.windows(2).all(|w| w[0].to_bits() == w[1].to_bits());
+        let (uniform_pair, uniform_wall) = match (alike, particles.radius.first(), particles.mass.first()) {
+            (true, Some(&r), Some(&m)) => (
+                Some(PairConstants::new(
+                    r * r / (r + r),
+                    m * m / (m + m),
+                    effective_modulus_pa,
+                    damping_alpha,
+                )),
+                Some(PairConstants::new(r, m, effective_modulus_pa, damping_alpha)),
+            ),
+            _ => (None, None),
+        };
         let constants = Constants {
             dt_s,
             effective_modulus_pa,
-            damping_alpha: forces::damping_for_restitution(material.restitution),
+            damping_alpha,
             effective_shear_modulus_pa: material.youngs_modulus_pa
                 / (2.0 * (1.0 + material.poisson_ratio))
                 / (2.0 * (2.0 - material.poisson_ratio)),
@@ -449,6 +467,8 @@ impl Simulation {
             side_x_m: side,
             side_z_m: side,
             energy_budget_j: energy_budget_j.max(f64::MIN_POSITIVE),
+            uniform_pair,
+            uniform_wall,
         };
         let geometry = Geometry {
             side_x: side,
@@ -746,6 +766,57 @@ impl Simulation {
     }
 }
 
+/// What a contact law needs of a pair of bodies that does not change while
+/// they touch. A monodisperse scene has one set for every pair and one for
+/// every particle on the plate ([`Constants::uniform_pair`]), which saves
+/// two square roots and two divisions a contact; computed either way, the
+/// values are the same bits.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PairConstants {
+    /// `R_i R_j / (R_i + R_j)` (the radius, against the plate) [m].
+    pub reduced_radius: f64,
+    /// `m_i m_j / (m_i + m_j)` (the mass, against the plate) [kg].
+    pub reduced_mass: f64,
+    /// Hertz stiffness `K` [N/m^(3/2)].
+    pub stiffness: f64,
+    /// `alpha sqrt(m* K)`, the damping prefactor [kg/(s m^(1/4))].
+    pub damping: f64,
+}
+
+impl PairConstants {
+    /// The set for a pair of reduced radius and mass.
+    pub fn new(reduced_radius: f64, reduced_mass: f64, effective_modulus_pa: f64, damping_alpha: f64) -> PairConstants {
+        let stiffness = forces::hertz_stiffness(effective_modulus_pa, reduced_radius);
+        PairConstants {
+            reduced_radius,
+            reduced_mass,
+            stiffness,
+            damping: damping_alpha * (reduced_mass * stiffness).sqrt(),
+        }
+    }
+
+    /// Two particles.
+    #[inline]
+    pub fn of_pair(ri: f64, rj: f64, mi: f64, mj: f64, constants: &Constants) -> PairConstants {
+        constants.uniform_pair.unwrap_or_else(|| {
+            PairConstants::new(
+                ri * rj / (ri + rj),
+                mi * mj / (mi + mj),
+                constants.effective_modulus_pa,
+                constants.damping_alpha,
+            )
+        })
+    }
+
+    /// A particle and the plate.
+    #[inline]
+    pub fn of_wall(r: f64, m: f64, constants: &Constants) -> PairConstants {
+        constants
+            .uniform_wall
+            .unwrap_or_else(|| PairConstants::new(r, m, constants.effective_modulus_pa, constants.damping_alpha))
+    }
+}
+
 /// The normal force (repulsive positive) and the tangential force on i.
 struct ContactForce {
     normal: f64,
@@ -757,8 +828,7 @@ fn contact_law(
     relative_velocity: [f64; 3],
     normal: [f64; 3],
     overlap: f64,
-    reduced_radius: f64,
-    reduced_mass: f64,
+    pair: &PairConstants,
     history: &mut [f64; 3],
     dt: f64,
     material: &Material,
@@ -766,11 +836,11 @@ fn contact_law(
     tangent_ratio: f64,
 ) -> ContactForce {
     // relative_velocity: i's contact point relative to the other body's.
-    let stiffness = forces::hertz_stiffness(constants.effective_modulus_pa, reduced_radius);
+    let (reduced_radius, reduced_mass, stiffness) = (pair.reduced_radius, pair.reduced_mass, pair.stiffness);
     let root = overlap.sqrt();
     // Approach speed along the normal (from i towards the other): positive when closing.
     let closing = dot(relative_velocity, normal);
-    let damping = constants.damping_alpha * (reduced_mass * stiffness).sqrt() * root.sqrt();
+    let damping = pair.damping * root.sqrt();
     // Not clamped at zero, as in LIGGGHTS (see forces): magnitudes use |F_n|.
     let normal_force = stiffness * overlap * root + damping * closing;
     // Tangential (2.5, 2.6): the history is kept in the current tangent plane
@@ -852,7 +922,7 @@ fn pair_contact(
     [vi, vj]: [[f64; 3]; 2],
     [wi, wj]: [[f64; 3]; 2],
     [ri, rj]: [f64; 2],
-    [mi, mj]: [f64; 2],
+    pair: &PairConstants,
     normal: [f64; 3],
     overlap: f64,
     history: &mut [f64; 3],
@@ -874,13 +944,11 @@ fn pair_contact(
         vi[1] - vj[1] + turn[1],
         vi[2] - vj[2] + turn[2],
     ];
-    let reduced_radius = ri * rj / (ri + rj);
     contact_law(
         relative,
         normal,
         overlap,
-        reduced_radius,
-        mi * mj / (mi + mj),
+        pair,
         history,
         dt,
         material,
@@ -894,7 +962,7 @@ fn wall_contact(
     velocity: [f64; 3],
     omega: [f64; 3],
     radius: f64,
-    mass: f64,
+    pair: &PairConstants,
     normal: [f64; 3],
     overlap: f64,
     history: &mut [f64; 3],
@@ -909,8 +977,7 @@ fn wall_contact(
         relative,
         normal,
         overlap,
-        radius,
-        mass,
+        pair,
         history,
         dt,
         material,

@@ -36,35 +36,40 @@ const RELAXED: Ordering = Ordering::Relaxed;
 
 /// Position, velocity and spin of every particle, shared by the workers.
 pub(super) struct Kinematics {
-    words: Vec<AtomicU64>,
+    words: Vec<[AtomicU64; KINEMATIC_WORDS]>,
 }
 
 impl Kinematics {
     pub(super) fn new(position: &[[f64; 3]], velocity: &[[f64; 3]], omega: &[[f64; 3]]) -> Kinematics {
-        let mut words = Vec::with_capacity(position.len() * KINEMATIC_WORDS);
-        for ((x, v), w) in position.iter().zip(velocity).zip(omega) {
-            for value in x.iter().chain(v).chain(w) {
-                words.push(AtomicU64::new(value.to_bits()));
-            }
-        }
+        let words = position
+            .iter()
+            .zip(velocity)
+            .zip(omega)
+            .map(|((x, v), w)| {
+                let values = [x[0], x[1], x[2], v[0], v[1], v[2], w[0], w[1], w[2]];
+                values.map(|value| AtomicU64::new(value.to_bits()))
+            })
+            .collect();
         Kinematics { words }
     }
 
     #[inline]
     fn get(&self, i: usize, field: usize) -> [f64; 3] {
-        let base = i * KINEMATIC_WORDS + 3 * field;
+        let words = &self.words[i];
+        let base = 3 * field;
         [
-            f64::from_bits(self.words[base].load(RELAXED)),
-            f64::from_bits(self.words[base + 1].load(RELAXED)),
-            f64::from_bits(self.words[base + 2].load(RELAXED)),
+            f64::from_bits(words[base].load(RELAXED)),
+            f64::from_bits(words[base + 1].load(RELAXED)),
+            f64::from_bits(words[base + 2].load(RELAXED)),
         ]
     }
 
     #[inline]
     fn set(&self, i: usize, field: usize, value: [f64; 3]) {
-        let base = i * KINEMATIC_WORDS + 3 * field;
+        let words = &self.words[i];
+        let base = 3 * field;
         for (k, v) in value.iter().enumerate() {
-            self.words[base + k].store(v.to_bits(), RELAXED);
+            words[base + k].store(v.to_bits(), RELAXED);
         }
     }
 
@@ -727,7 +732,7 @@ fn pair_pass(shared: &Shared<'_>) -> (f64, usize) {
                         [kin.velocity(i), kin.velocity(j)],
                         [kin.omega(i), kin.omega(j)],
                         [ri, rj],
-                        [team.mass[i], team.mass[j]],
+                        &super::PairConstants::of_pair(ri, rj, team.mass[i], team.mass[j], &constants),
                         normal,
                         overlap,
                         &mut history,
@@ -823,7 +828,7 @@ fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool) -> Pa
                 v,
                 w,
                 r,
-                team.mass[i],
+                &super::PairConstants::of_wall(r, team.mass[i], &constants),
                 normal,
                 overlap,
                 &mut own.wall_history[k],
