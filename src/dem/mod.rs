@@ -14,12 +14,14 @@
 //! - Rolling friction acts as a bounded deceleration of the spin: each half
 //!   kick lowers |omega| by at most `dt/2 sum(mu_r R |F_n|) / I` and never
 //!   past zero, so the torque cannot flip sign step to step at rest.
-//! - Parallel with rayon: each listed pair's forces are written to its own
-//!   record (rows split in chunks), then each particle gathers its pairs in
-//!   ascending pair order (its rows as i, a transposed index as j), adds the
-//!   plate and the field, and takes its second half kick in the same pass.
-//!   No sum depends on the thread schedule: the same scene and seed give
-//!   bit-identical runs (on any thread count, in fact).
+//! - Parallel on a team of worker threads ([`team`]) that live for a
+//!   segment of steps and meet at spin barriers: each worker computes the
+//!   pairs of its own slots (the neighbour list's cell order, so a worker's
+//!   slots are one region of the box), then each particle gathers its pairs
+//!   in a fixed order (rows as i, the transpose as j, both sorted by particle
+//!   number), adds the plate and the field, and takes its half kicks.
+//!   No sum depends on who computed what: the same scene and seed give
+//!   bit-identical runs on any thread count.
 
 pub mod forces;
 pub mod init;
@@ -546,14 +548,16 @@ impl Simulation {
         loop {
             let threads = self.team_size();
             let n = self.particles.len();
+            let order = &self.neighbours.order;
             let p = &mut self.particles;
-            let kinematics = team::Kinematics::new(&p.position, &p.velocity, &p.omega);
+            let kinematics = team::Kinematics::new(order, &p.position, &p.velocity, &p.omega);
             let records = team::PairRecords::new(&self.neighbours.history);
+            let mut slotted = Slotted::gather(order, p);
             let mut owns = Vec::with_capacity(threads);
             {
-                let (mut force, mut torque) = (&mut p.force[..], &mut p.torque[..]);
-                let (mut rolling, mut contacts) = (&mut p.rolling[..], &mut p.contacts[..]);
-                let mut wall_history = &mut p.wall_history[..];
+                let (mut force, mut torque) = (&mut slotted.force[..], &mut slotted.torque[..]);
+                let (mut rolling, mut contacts) = (&mut slotted.rolling[..], &mut slotted.contacts[..]);
+                let mut wall_history = &mut slotted.wall_history[..];
                 for range in team::particle_ranges(&self.neighbours, n, threads) {
                     let len = range.len();
                     let (f, f_rest) = force.split_at_mut(len);
@@ -576,11 +580,11 @@ impl Simulation {
                 kinematics: &kinematics,
                 pairs: &records,
                 list: &self.neighbours,
-                radius: &p.radius,
-                mass: &p.mass,
-                inverse_mass: &p.inverse_mass,
-                inverse_inertia: &p.inverse_inertia,
-                charge_per_field: &p.charge_per_field,
+                radius: &slotted.radius,
+                mass: &slotted.mass,
+                inverse_mass: &slotted.inverse_mass,
+                inverse_inertia: &slotted.inverse_inertia,
+                charge_per_field: &slotted.charge_per_field,
                 material: self.scene.material,
                 constants: self.constants,
                 field: self.scene.field,
@@ -603,7 +607,9 @@ impl Simulation {
                 }),
             );
             clock = after;
-            kinematics.store_into(&mut p.position, &mut p.velocity, &mut p.omega);
+            let order = &self.neighbours.order;
+            kinematics.store_into(order, &mut p.position, &mut p.velocity, &mut p.omega);
+            slotted.scatter(order, p);
             records.store_history_into(&mut self.neighbours.history);
             self.steps = clock.steps;
             self.time_s = clock.time_s;
@@ -690,9 +696,11 @@ impl Simulation {
         let k = self.constants;
         let material = self.scene.material;
         let mut out = Vec::new();
-        for i in 0..p.len() {
-            for pair in list.offsets[i]..list.offsets[i + 1] {
-                let j = list.partners[pair] as usize;
+        // Rows by particle number, partners ascending: contacts in (i, j) order.
+        for (i, &a) in list.rank.iter().enumerate() {
+            let a = a as usize;
+            for pair in list.offsets[a]..list.offsets[a + 1] {
+                let j = list.order[list.partners[pair] as usize] as usize;
                 let d = [
                     periodic(p.position[j][0] - p.position[i][0], k.side_x_m),
                     p.position[j][1] - p.position[i][1],
@@ -814,6 +822,54 @@ impl PairConstants {
         constants
             .uniform_wall
             .unwrap_or_else(|| PairConstants::new(r, m, constants.effective_modulus_pa, constants.damping_alpha))
+    }
+}
+
+/// The per-particle arrays in the neighbour list's slot order, for one
+/// segment of steps: the properties read by every worker and the state
+/// each worker owns for its slots.
+struct Slotted {
+    radius: Vec<f64>,
+    mass: Vec<f64>,
+    inverse_mass: Vec<f64>,
+    inverse_inertia: Vec<f64>,
+    charge_per_field: Vec<f64>,
+    force: Vec<[f64; 3]>,
+    torque: Vec<[f64; 3]>,
+    rolling: Vec<f64>,
+    contacts: Vec<u32>,
+    wall_history: Vec<[f64; 3]>,
+}
+
+impl Slotted {
+    fn gather(order: &[u32], p: &Particles) -> Slotted {
+        fn pick<T: Copy>(order: &[u32], values: &[T]) -> Vec<T> {
+            order.iter().map(|&i| values[i as usize]).collect()
+        }
+        Slotted {
+            radius: pick(order, &p.radius),
+            mass: pick(order, &p.mass),
+            inverse_mass: pick(order, &p.inverse_mass),
+            inverse_inertia: pick(order, &p.inverse_inertia),
+            charge_per_field: pick(order, &p.charge_per_field),
+            force: pick(order, &p.force),
+            torque: pick(order, &p.torque),
+            rolling: pick(order, &p.rolling),
+            contacts: pick(order, &p.contacts),
+            wall_history: pick(order, &p.wall_history),
+        }
+    }
+
+    /// Writes the per-slot state back by particle number.
+    fn scatter(&self, order: &[u32], p: &mut Particles) {
+        for (a, &i) in order.iter().enumerate() {
+            let i = i as usize;
+            p.force[i] = self.force[a];
+            p.torque[i] = self.torque[a];
+            p.rolling[i] = self.rolling[a];
+            p.contacts[i] = self.contacts[a];
+            p.wall_history[i] = self.wall_history[a];
+        }
     }
 }
 

@@ -4,6 +4,15 @@
 //! copies the history of every pair that survives (matched by (i, j),
 //! i < j), so a contact keeps its spring across rebuilds. The list is rebuilt
 //! when any particle has moved more than half the skin.
+//!
+//! The list works in the cell order of its build: slot `a` holds particle
+//! `order[a]`, so particles that are near in space are near in memory and
+//! each worker's slots are one region of the box (LIGGGHTS sorts its atoms
+//! by bin for the same reason). Pairs keep the meaning they have in
+//! particle numbers, so no result depends on the order: a pair belongs to
+//! the row of its lower particle number, rows are sorted by the partner's
+//! number, and each particle's pairs as partner are sorted by the lower
+//! number.
 
 use rayon::prelude::*;
 
@@ -37,16 +46,23 @@ pub fn wrap(x: f64, side: f64) -> f64 {
 /// The half neighbour list in compressed rows.
 #[derive(Debug, Clone, Default)]
 pub struct NeighbourList {
-    /// Pairs of particle i are `offsets[i]..offsets[i + 1]`.
+    /// The particle in each slot (cell order of the build).
+    pub order: Vec<u32>,
+    /// The slot of each particle (the inverse of `order`).
+    pub rank: Vec<u32>,
+    /// Pairs of the particle in slot a are `offsets[a]..offsets[a + 1]`:
+    /// those with a partner of higher particle number.
     pub offsets: Vec<usize>,
-    /// The partner j (> i) of each pair, ascending within a row.
+    /// The partner's slot of each pair; a row is sorted by the partners'
+    /// particle numbers.
     pub partners: Vec<u32>,
     /// The tangential displacement of each pair's contact (zero when apart).
     pub history: Vec<[f64; 3]>,
-    /// Positions at the last build.
+    /// Positions at the last build, by slot.
     pub reference: Vec<[f64; 3]>,
-    /// The transpose: pairs in which particle j is the partner are
-    /// `by_partner[partner_offsets[j]..partner_offsets[j + 1]]`, ascending.
+    /// The transpose: pairs in which slot b is the partner are
+    /// `by_partner[partner_offsets[b]..partner_offsets[b + 1]]`, sorted by
+    /// the particle number of the row's owner.
     pub partner_offsets: Vec<usize>,
     /// Pair indices grouped by partner.
     pub by_partner: Vec<u32>,
@@ -75,7 +91,9 @@ impl NeighbourList {
             return true;
         }
         let limit = 0.25 * skin * skin;
-        positions.par_iter().zip(&self.reference).any(|(p, r)| {
+        let order = &self.order;
+        self.reference.par_iter().enumerate().any(|(a, r)| {
+            let p = &positions[order[a] as usize];
             let dx = periodic(p[0] - r[0], geometry.side_x);
             let dy = p[1] - r[1];
             let dz = periodic(p[2] - r[2], geometry.side_z);
@@ -83,7 +101,8 @@ impl NeighbourList {
         })
     }
 
-    /// Rebuilds the list, keeping the history of surviving pairs.
+    /// Rebuilds the list (and the slot order), keeping the history of
+    /// surviving pairs. `positions` and `radii` are by particle number.
     pub fn rebuild(&mut self, positions: &[[f64; 3]], radii: &[f64], geometry: &Geometry, chunks: usize) {
         let n = positions.len();
         let cell = 2.0 * geometry.max_radius + geometry.reach;
@@ -122,21 +141,28 @@ impl NeighbourList {
             members[fill[c]] = i as u32;
             fill[c] += 1;
         }
+        // The slots: particles in cell order, ascending numbers within a cell.
+        let order = members.clone();
+        let mut rank = vec![0u32; n];
+        for (a, &i) in order.iter().enumerate() {
+            rank[i as usize] = a as u32;
+        }
         // Neighbour cells (with periodic wrap in x and z; no duplicates when
         // a side holds fewer than three cells).
         let offsets_x: Vec<usize> = wrap_offsets(nx);
         let offsets_z: Vec<usize> = wrap_offsets(nz);
         let chunk = n.div_ceil(chunks.max(1)).max(1);
         let old = std::mem::take(self);
-        let rows: Vec<Rows> = (0..n)
-            .collect::<Vec<_>>()
+        let old_valid = old.offsets.len() == n + 1 && old.order.len() == n;
+        let rows: Vec<Rows> = order
             .par_chunks(chunk)
-            .map(|range| {
-                let mut counts = Vec::with_capacity(range.len());
+            .map(|slots| {
+                let mut counts = Vec::with_capacity(slots.len());
                 let mut partners = Vec::new();
                 let mut history = Vec::new();
                 let mut row: Vec<u32> = Vec::with_capacity(64);
-                for &i in range {
+                for &i in slots {
+                    let i = i as usize;
                     row.clear();
                     let p = positions[i];
                     let (ix, iy, iz) = cell_of(&p);
@@ -166,23 +192,26 @@ impl NeighbourList {
                     }
                     row.sort_unstable();
                     row.dedup();
-                    // Carry the history of pairs that were listed before (both rows ascending).
-                    let (old_start, old_end) = if old.offsets.len() == n + 1 {
-                        (old.offsets[i], old.offsets[i + 1])
+                    // Carry the history of pairs that were listed before (both
+                    // rows ascending in particle numbers).
+                    let (old_start, old_end) = if old_valid {
+                        let a = old.rank[i] as usize;
+                        (old.offsets[a], old.offsets[a + 1])
                     } else {
                         (0, 0)
                     };
+                    let old_partner = |k: usize| old.order[old.partners[k] as usize];
                     let mut k = old_start;
                     for &j in &row {
-                        while k < old_end && old.partners[k] < j {
+                        while k < old_end && old_partner(k) < j {
                             k += 1;
                         }
-                        let carried = if k < old_end && old.partners[k] == j {
+                        let carried = if k < old_end && old_partner(k) == j {
                             old.history[k]
                         } else {
                             [0.0; 3]
                         };
-                        partners.push(j);
+                        partners.push(rank[j as usize]);
                         history.push(carried);
                     }
                     counts.push(row.len());
@@ -202,26 +231,34 @@ impl NeighbourList {
             partners.extend(p);
             history.extend(h);
         }
-        // The transpose, by a counting sort of the partners (stable, so each
-        // particle's pairs stay in ascending pair order).
+        // The transpose, by a counting sort of the partners over the rows in
+        // ascending particle number (stable, so each slot's pairs as
+        // partner are sorted by the row owner's number).
         let mut partner_offsets = vec![0usize; n + 1];
-        for &j in &partners {
-            partner_offsets[j as usize + 1] += 1;
+        for &b in &partners {
+            partner_offsets[b as usize + 1] += 1;
         }
-        for j in 0..n {
-            partner_offsets[j + 1] += partner_offsets[j];
+        for b in 0..n {
+            partner_offsets[b + 1] += partner_offsets[b];
         }
         let mut fill = partner_offsets.clone();
         let mut by_partner = vec![0u32; partners.len()];
-        for (pair, &j) in partners.iter().enumerate() {
-            by_partner[fill[j as usize]] = pair as u32;
-            fill[j as usize] += 1;
+        for &a in &rank {
+            let a = a as usize;
+            for (pair, &b) in partners.iter().enumerate().take(offsets[a + 1]).skip(offsets[a]) {
+                let b = b as usize;
+                by_partner[fill[b]] = pair as u32;
+                fill[b] += 1;
+            }
         }
+        let reference = order.iter().map(|&i| positions[i as usize]).collect();
         *self = NeighbourList {
+            order,
+            rank,
             offsets,
             partners,
             history,
-            reference: positions.to_vec(),
+            reference,
             partner_offsets,
             by_partner,
             builds: old.builds + 1,
@@ -258,9 +295,13 @@ mod tests {
         };
         let mut list = NeighbourList::default();
         list.rebuild(&positions, &radii, &geometry, 2);
+        // Cell order along x: particle 0 (x = 0.2), 2 (x = 5), 1 (x = 9.9).
+        assert_eq!(list.order, vec![0, 2, 1]);
+        assert_eq!(list.rank, vec![0, 2, 1]);
+        // One pair, in the row of particle 0 (slot 0), partner particle 1 (slot 2).
         assert_eq!(list.offsets, vec![0, 1, 1, 1]);
-        assert_eq!(list.partners, vec![1]);
-        assert_eq!(list.partner_offsets, vec![0, 0, 1, 1]);
+        assert_eq!(list.partners, vec![2]);
+        assert_eq!(list.partner_offsets, vec![0, 0, 0, 1]);
         assert_eq!(list.by_partner, vec![0]);
         list.history[0] = [1.0, 2.0, 3.0];
         let moved = vec![[0.25, 1.0, 5.0], [9.95, 1.0, 5.0], [5.0, 1.0, 5.0]];

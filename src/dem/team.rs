@@ -40,12 +40,13 @@ pub(super) struct Kinematics {
 }
 
 impl Kinematics {
-    pub(super) fn new(position: &[[f64; 3]], velocity: &[[f64; 3]], omega: &[[f64; 3]]) -> Kinematics {
-        let words = position
+    /// The state of the particles `order` names, in that order (slots).
+    pub(super) fn new(order: &[u32], position: &[[f64; 3]], velocity: &[[f64; 3]], omega: &[[f64; 3]]) -> Kinematics {
+        let words = order
             .iter()
-            .zip(velocity)
-            .zip(omega)
-            .map(|((x, v), w)| {
+            .map(|&i| {
+                let i = i as usize;
+                let (x, v, w) = (position[i], velocity[i], omega[i]);
                 let values = [x[0], x[1], x[2], v[0], v[1], v[2], w[0], w[1], w[2]];
                 values.map(|value| AtomicU64::new(value.to_bits()))
             })
@@ -86,12 +87,19 @@ impl Kinematics {
         self.get(i, 2)
     }
 
-    /// Copies the state back into plain vectors.
-    pub(super) fn store_into(&self, position: &mut [[f64; 3]], velocity: &mut [[f64; 3]], omega: &mut [[f64; 3]]) {
-        for i in 0..position.len() {
-            position[i] = self.get(i, 0);
-            velocity[i] = self.get(i, 1);
-            omega[i] = self.get(i, 2);
+    /// Copies the state back into vectors by particle number.
+    pub(super) fn store_into(
+        &self,
+        order: &[u32],
+        position: &mut [[f64; 3]],
+        velocity: &mut [[f64; 3]],
+        omega: &mut [[f64; 3]],
+    ) {
+        for (a, &i) in order.iter().enumerate() {
+            let i = i as usize;
+            position[i] = self.get(a, 0);
+            velocity[i] = self.get(a, 1);
+            omega[i] = self.get(a, 2);
         }
     }
 }
@@ -380,9 +388,6 @@ struct Shared<'a> {
     team: Team<'a>,
     barrier: SpinBarrier,
     slots: Vec<Slot>,
-    /// Row boundaries of the pair blocks, taken in turn through `next_block`.
-    blocks: Vec<usize>,
-    next_block: AtomicUsize,
     cancelled: AtomicBool,
     tangent_ratio: f64,
 }
@@ -398,30 +403,11 @@ pub(super) fn run_segment(
     reporter: Option<Reporter<'_>>,
 ) -> (End, Clock) {
     let threads = team.threads.max(1);
-    let n = team.radius.len();
-    let pairs = team.list.partners.len();
-    // Blocks of rows holding about equal numbers of pairs: a half list puts
-    // most pairs in the low rows, so equal row counts would not balance.
-    let block_count = (16 * threads).min(n.max(1));
-    let mut blocks = Vec::with_capacity(block_count + 1);
-    blocks.push(0);
-    for b in 1..block_count {
-        let target = if pairs > 0 { b * pairs / block_count } else { 0 };
-        let row = if pairs > 0 {
-            team.list.offsets[..n].partition_point(|&o| o < target)
-        } else {
-            b * n / block_count
-        };
-        blocks.push(row.max(*blocks.last().unwrap_or(&0)));
-    }
-    blocks.push(n);
     let tangent_ratio = (2.0 - team.material.poisson_ratio) / (2.0 * (1.0 - team.material.poisson_ratio));
     let shared = Shared {
         team,
         barrier: SpinBarrier::new(threads),
         slots: (0..threads).map(|_| Slot::default()).collect(),
-        blocks,
-        next_block: AtomicUsize::new(0),
         cancelled: AtomicBool::new(false),
         tangent_ratio,
     };
@@ -474,8 +460,8 @@ fn worker(
         }
         at = Start::Drift;
 
-        // Pair forces, blocks of rows taken in turn.
-        let (ratio, particle) = pair_pass(shared);
+        // Pair forces of the worker's rows.
+        let (ratio, particle) = pair_pass(shared, own.range.clone());
         store_f64(&shared.slots[me].pair_worst_ratio, ratio);
         shared.slots[me].pair_worst_particle.store(particle as u64, RELAXED);
         shared.barrier.wait();
@@ -485,6 +471,7 @@ fn worker(
                 s.pair_worst_particle.load(RELAXED) as usize,
             )
         }));
+        let particle = number(team, particle);
         if let Err(e) = check_overlap(team, clock.steps, ratio, particle) {
             return (End::Failed(e), clock);
         }
@@ -520,10 +507,8 @@ fn worker(
                 s.wall_worst_particle.load(RELAXED) as usize,
             )
         }));
-        if me == 0 {
-            // Nobody is in the pair pass until the next barrier.
-            shared.next_block.store(0, RELAXED);
-        }
+        let wall_particle = number(team, wall_particle);
+        let bad = bad.map(|slot| number(team, slot));
         if kick_after {
             clock.steps += 1;
             clock.time_s += team.constants.dt_s;
@@ -607,6 +592,11 @@ fn worker(
     }
 }
 
+/// The particle number in a slot.
+fn number(team: &Team<'_>, slot: usize) -> usize {
+    team.list.order.get(slot).map_or(slot, |&i| i as usize)
+}
+
 /// The largest ratio, the first particle among equals (worker order is
 /// index order).
 fn worst(items: impl Iterator<Item = (f64, usize)>) -> (f64, usize) {
@@ -671,7 +661,7 @@ fn kick_and_drift(shared: &Shared<'_>, own: &mut Own<'_>) -> f64 {
 /// Every listed pair's forces at the current positions (with the
 /// half-step velocities), updating the contact histories. Returns the
 /// largest overlap ratio and its row particle.
-fn pair_pass(shared: &Shared<'_>) -> (f64, usize) {
+fn pair_pass(shared: &Shared<'_>, rows: Range<usize>) -> (f64, usize) {
     let team = &shared.team;
     let list = team.list;
     let kin = team.kinematics;
@@ -680,13 +670,8 @@ fn pair_pass(shared: &Shared<'_>) -> (f64, usize) {
     let constants = team.constants;
     let dt = constants.dt_s;
     let mut worst = (0.0f64, 0usize);
-    let block_count = shared.blocks.len() - 1;
-    loop {
-        let block = shared.next_block.fetch_add(1, RELAXED);
-        if block >= block_count {
-            break;
-        }
-        for i in shared.blocks[block]..shared.blocks[block + 1] {
+    {
+        for i in rows {
             let xi = kin.position(i);
             let ri = team.radius[i];
             for pair in list.offsets[i]..list.offsets[i + 1] {
