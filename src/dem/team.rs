@@ -241,6 +241,20 @@ struct SpinBarrier {
     arrived: AtomicUsize,
     generation: AtomicUsize,
     threads: usize,
+    /// Set when a worker panicked: the others stop waiting for it.
+    abandoned: AtomicBool,
+}
+
+/// Marks the barrier abandoned if its worker unwinds, so the others panic
+/// too instead of spinning for ever, and the run's error reaches the user.
+struct AbandonOnPanic<'a>(&'a SpinBarrier);
+
+impl Drop for AbandonOnPanic<'_> {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            self.0.abandoned.store(true, Ordering::Release);
+        }
+    }
 }
 
 impl SpinBarrier {
@@ -249,7 +263,17 @@ impl SpinBarrier {
             arrived: AtomicUsize::new(0),
             generation: AtomicUsize::new(0),
             threads,
+            abandoned: AtomicBool::new(false),
         }
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn check_abandoned(&self) {
+        assert!(
+            !self.abandoned.load(Ordering::Acquire),
+            "another DEM worker panicked; this one stops waiting for it"
+        );
     }
 
     fn wait(&self) {
@@ -267,6 +291,9 @@ impl SpinBarrier {
                     std::hint::spin_loop();
                     spins += 1;
                 } else {
+                    // Only a long wait looks for an abandoned barrier, so
+                    // the fast path stays one load.
+                    self.check_abandoned();
                     std::thread::yield_now();
                 }
             }
@@ -422,9 +449,17 @@ pub(super) fn run_segment(
         let shared = &shared;
         let others: Vec<_> = owns
             .enumerate()
-            .map(|(k, own)| scope.spawn(move || worker(shared, k + 1, own, start, goal, clock, None)))
+            .map(|(k, own)| {
+                scope.spawn(move || {
+                    let _abandon = AbandonOnPanic(&shared.barrier);
+                    worker(shared, k + 1, own, start, goal, clock, None)
+                })
+            })
             .collect();
-        let result = worker(shared, 0, first, start, goal, clock, reporter);
+        let result = {
+            let _abandon = AbandonOnPanic(&shared.barrier);
+            worker(shared, 0, first, start, goal, clock, reporter)
+        };
         for handle in others {
             // A worker that panicked would have left the others spinning, so
             // reaching here means each finished; its end equals worker 0's.
@@ -868,4 +903,46 @@ fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool) -> Pa
         }
     }
     stats
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_worker_that_panics_releases_the_others_instead_of_hanging_them() {
+        let barrier = SpinBarrier::new(2);
+        let waited = std::thread::scope(|scope| {
+            let waiter = scope.spawn(|| barrier.wait());
+            let failed = scope
+                .spawn(|| {
+                    let _abandon = AbandonOnPanic(&barrier);
+                    panic!("a worker fails before the barrier");
+                })
+                .join();
+            assert!(failed.is_err());
+            waiter.join()
+        });
+        assert!(waited.is_err(), "the waiting worker gave up with a panic");
+    }
+
+    #[test]
+    fn the_barrier_holds_every_worker_until_the_last_arrives() {
+        // Each worker adds 1 before the barrier and reads the sum after it:
+        // with a barrier every read sees all four additions, round after round.
+        let barrier = SpinBarrier::new(4);
+        let count = AtomicUsize::new(0);
+        std::thread::scope(|scope| {
+            for _ in 0..4 {
+                scope.spawn(|| {
+                    for round in 1..=200 {
+                        count.fetch_add(1, Ordering::Relaxed);
+                        barrier.wait();
+                        assert_eq!(count.load(Ordering::Relaxed), 4 * round);
+                        barrier.wait();
+                    }
+                });
+            }
+        });
+    }
 }
