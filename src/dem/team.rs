@@ -705,76 +705,75 @@ fn pair_pass(shared: &Shared<'_>, rows: Range<usize>) -> (f64, usize) {
     let constants = team.constants;
     let dt = constants.dt_s;
     let mut worst = (0.0f64, 0usize);
-    {
-        for i in rows {
-            let xi = kin.position(i);
-            let ri = team.radius[i];
-            for pair in list.offsets[i]..list.offsets[i + 1] {
-                let j = list.partners[pair] as usize;
-                let xj = kin.position(j);
-                let rj = team.radius[j];
-                let d = [
-                    periodic(xj[0] - xi[0], constants.side_x_m),
-                    xj[1] - xi[1],
-                    periodic(xj[2] - xi[2], constants.side_z_m),
-                ];
-                let distance_sq = dot(d, d);
-                let reach = ri + rj + constants.vdw_cutoff_m;
-                if distance_sq >= reach * reach {
-                    records.set_history(pair, [0.0; 3]);
-                    records.set_inactive(pair);
-                    continue;
-                }
-                let distance = distance_sq.sqrt();
-                let normal = scale(d, 1.0 / distance);
-                let gap = distance - ri - rj;
-                let mut force_on_i = [0.0; 3];
-                if material.hamaker_j > 0.0 && gap < constants.vdw_cutoff_m {
-                    let attraction =
-                        forces::vdw_spheres(material.hamaker_j, ri, rj, gap.max(material.minimum_separation_m));
-                    force_on_i = scale(normal, attraction);
-                }
-                let mut out = PairOutput {
-                    force_i: [0.0; 3],
-                    twist: [0.0; 3],
-                    normal_abs: 0.0,
-                    active: true,
-                    touching: false,
-                };
-                if gap < 0.0 {
-                    let overlap = -gap;
-                    let ratio = overlap / ri.min(rj);
-                    if ratio > worst.0 {
-                        worst = (ratio, i);
-                    }
-                    let mut history = records.history(pair);
-                    let contact = super::pair_contact(
-                        [kin.velocity(i), kin.velocity(j)],
-                        [kin.omega(i), kin.omega(j)],
-                        [ri, rj],
-                        &super::PairConstants::of_pair(ri, rj, team.mass[i], team.mass[j], &constants),
-                        normal,
-                        overlap,
-                        &mut history,
-                        dt,
-                        &material,
-                        &constants,
-                        shared.tangent_ratio,
-                    );
-                    records.set_history(pair, history);
-                    sub(&mut force_on_i, scale(normal, contact.normal));
-                    add(&mut force_on_i, contact.tangential);
-                    out.twist = cross(normal, contact.tangential);
-                    out.normal_abs = contact.normal.abs();
-                    out.touching = true;
-                } else {
-                    records.set_history(pair, [0.0; 3]);
-                }
-                out.force_i = force_on_i;
-                records.set_output(pair, &out);
+    for i in rows {
+        let xi = kin.position(i);
+        let ri = team.radius[i];
+        for pair in list.offsets[i]..list.offsets[i + 1] {
+            let j = list.partners[pair] as usize;
+            let xj = kin.position(j);
+            let rj = team.radius[j];
+            let d = [
+                periodic(xj[0] - xi[0], constants.side_x_m),
+                xj[1] - xi[1],
+                periodic(xj[2] - xi[2], constants.side_z_m),
+            ];
+            let distance_sq = dot(d, d);
+            let reach = ri + rj + constants.vdw_cutoff_m;
+            if distance_sq >= reach * reach {
+                records.set_history(pair, [0.0; 3]);
+                records.set_inactive(pair);
+                continue;
             }
+            let distance = distance_sq.sqrt();
+            let normal = scale(d, 1.0 / distance);
+            let gap = distance - ri - rj;
+            let mut force_on_i = [0.0; 3];
+            if material.hamaker_j > 0.0 && gap < constants.vdw_cutoff_m {
+                let attraction =
+                    forces::vdw_spheres(material.hamaker_j, ri, rj, gap.max(material.minimum_separation_m));
+                force_on_i = scale(normal, attraction);
+            }
+            let mut out = PairOutput {
+                force_i: [0.0; 3],
+                twist: [0.0; 3],
+                normal_abs: 0.0,
+                active: true,
+                touching: false,
+            };
+            if gap < 0.0 {
+                let overlap = -gap;
+                let ratio = overlap / ri.min(rj);
+                if ratio > worst.0 {
+                    worst = (ratio, i);
+                }
+                let mut history = records.history(pair);
+                let contact = super::pair_contact(
+                    [kin.velocity(i), kin.velocity(j)],
+                    [kin.omega(i), kin.omega(j)],
+                    [ri, rj],
+                    &super::PairConstants::of_pair(ri, rj, team.mass[i], team.mass[j], &constants),
+                    normal,
+                    overlap,
+                    &mut history,
+                    dt,
+                    &material,
+                    &constants,
+                    shared.tangent_ratio,
+                );
+                records.set_history(pair, history);
+                sub(&mut force_on_i, scale(normal, contact.normal));
+                add(&mut force_on_i, contact.tangential);
+                out.twist = cross(normal, contact.tangential);
+                out.normal_abs = contact.normal.abs();
+                out.touching = true;
+            } else {
+                records.set_history(pair, [0.0; 3]);
+            }
+            out.force_i = force_on_i;
+            records.set_output(pair, &out);
         }
     }
+
     worst
 }
 
@@ -788,7 +787,7 @@ struct ParticleStats {
 }
 
 /// Per particle: gathers the pair forces (its rows as i, the transpose as
-/// j, each in ascending pair order), adds the plate and the field, and,
+/// j, each sorted by particle number), adds the plate and the field, and,
 /// when `kick_after`, gives the second half kick.
 fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool) -> ParticleStats {
     let team = &shared.team;
