@@ -25,6 +25,7 @@
 
 pub mod forces;
 pub mod init;
+mod lanes;
 pub mod neighbours;
 pub mod scene;
 mod team;
@@ -973,6 +974,9 @@ fn contact_law(
     }
 }
 
+/// The law of one pair, as the pair pass evaluated it before the batches
+/// of [`lanes`]; kept as the reference their test compares against.
+#[cfg(test)]
 #[allow(clippy::too_many_arguments)]
 fn pair_contact(
     [vi, vj]: [[f64; 3]; 2],

@@ -24,6 +24,7 @@
 use std::ops::Range;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 
+use super::lanes;
 use super::neighbours::{NeighbourList, periodic, wrap};
 use super::{
     Constants, DemError, FieldSpec, HistorySample, Material, Progress, RunStatus, add, cross, dot, forces, kick,
@@ -153,8 +154,10 @@ impl PairRecords {
         }
     }
 
+    /// Marks the pair as exerting no force (its other words are left stale
+    /// and must not be read: see [`PairRecords::output`]).
     #[inline]
-    fn set_inactive(&self, pair: usize) {
+    fn set_silent(&self, pair: usize) {
         self.output[pair].0[7].store(0, RELAXED);
     }
 
@@ -176,22 +179,26 @@ impl PairRecords {
         line[7].store(u64::from(out.active) | (u64::from(out.touching) << 1), RELAXED);
     }
 
-    /// The pair's output, or None when it exerts no force.
+    /// The pair's output; a silent pair's reads as zeros. Zeros are
+    /// selected rather than the pair skipped (a mispredicted branch in a
+    /// packing), and adding them changes no sum: the sums start at +0 and
+    /// so can never be -0, the one value that adding +0 would change.
     #[inline]
-    fn output(&self, pair: usize) -> Option<PairOutput> {
+    fn output(&self, pair: usize) -> PairOutput {
         let line = &self.output[pair].0;
         let flags = line[7].load(RELAXED);
-        if flags & 1 == 0 {
-            return None;
-        }
-        let word = |k: usize| f64::from_bits(line[k].load(RELAXED));
-        Some(PairOutput {
+        let active = flags & 1 != 0;
+        let word = |k: usize| {
+            let value = f64::from_bits(line[k].load(RELAXED));
+            if active { value } else { 0.0 }
+        };
+        PairOutput {
             force_i: [word(0), word(1), word(2)],
             twist: [word(3), word(4), word(5)],
             normal_abs: word(6),
-            active: true,
+            active,
             touching: flags & 2 != 0,
-        })
+        }
     }
 
     /// Copies the histories back.
@@ -696,6 +703,12 @@ fn kick_and_drift(shared: &Shared<'_>, own: &mut Own<'_>) -> f64 {
 /// Every listed pair's forces at the current positions (with the
 /// half-step velocities), updating the contact histories. Returns the
 /// largest overlap ratio and its row particle.
+///
+/// Pairs apart or only within van der Waals reach are done one by one;
+/// touching pairs are collected into batches of [`lanes::LANES`] and their
+/// contact law runs lane by lane (see [`lanes`]). Each pair's results are
+/// its own, and the batches are drained in pair order, so the largest
+/// overlap is found in the same order as one pair at a time.
 fn pair_pass(shared: &Shared<'_>, rows: Range<usize>) -> (f64, usize) {
     let team = &shared.team;
     let list = team.list;
@@ -703,7 +716,8 @@ fn pair_pass(shared: &Shared<'_>, rows: Range<usize>) -> (f64, usize) {
     let records = team.pairs;
     let material = team.material;
     let constants = team.constants;
-    let dt = constants.dt_s;
+    let law = lanes::LawConstants::new(constants.dt_s, &material, &constants, shared.tangent_ratio);
+    let mut batch = Batch::default();
     let mut worst = (0.0f64, 0usize);
     for i in rows {
         let xi = kin.position(i);
@@ -719,62 +733,153 @@ fn pair_pass(shared: &Shared<'_>, rows: Range<usize>) -> (f64, usize) {
             ];
             let distance_sq = dot(d, d);
             let reach = ri + rj + constants.vdw_cutoff_m;
-            if distance_sq >= reach * reach {
-                records.set_history(pair, [0.0; 3]);
-                records.set_inactive(pair);
-                continue;
-            }
+            let apart = distance_sq >= reach * reach;
+            let within_reach = !apart;
             let distance = distance_sq.sqrt();
-            let normal = scale(d, 1.0 / distance);
             let gap = distance - ri - rj;
-            let mut force_on_i = [0.0; 3];
-            if material.hamaker_j > 0.0 && gap < constants.vdw_cutoff_m {
-                let attraction =
-                    forces::vdw_spheres(material.hamaker_j, ri, rj, gap.max(material.minimum_separation_m));
-                force_on_i = scale(normal, attraction);
-            }
-            let mut out = PairOutput {
-                force_i: [0.0; 3],
-                twist: [0.0; 3],
-                normal_abs: 0.0,
-                active: true,
-                touching: false,
+            let touching = within_reach && gap < 0.0;
+            // Branch-free on purpose: whether a pair is apart, within van
+            // der Waals reach or touching is a coin toss in a packing, and
+            // mispredicted branches were the pair pass's largest cost. Every
+            // pair is written as if it were not touching (its history kept
+            // only if it is); a touching one is also queued, and written in
+            // full when its batch is drained.
+            batch.pending[batch.len] = Pending {
+                pair,
+                i,
+                j,
+                d,
+                distance,
+                gap,
             };
-            if gap < 0.0 {
-                let overlap = -gap;
-                let ratio = overlap / ri.min(rj);
-                if ratio > worst.0 {
-                    worst = (ratio, i);
+            batch.len += usize::from(touching);
+            let history = records.history(pair);
+            records.set_history(pair, history.map(|h| if touching { h } else { 0.0 }));
+            if material.hamaker_j > 0.0 {
+                let mut force_on_i = [0.0; 3];
+                if within_reach && gap < constants.vdw_cutoff_m {
+                    let normal = scale(d, 1.0 / distance);
+                    let attraction =
+                        forces::vdw_spheres(material.hamaker_j, ri, rj, gap.max(material.minimum_separation_m));
+                    force_on_i = scale(normal, attraction);
                 }
-                let mut history = records.history(pair);
-                let contact = super::pair_contact(
-                    [kin.velocity(i), kin.velocity(j)],
-                    [kin.omega(i), kin.omega(j)],
-                    [ri, rj],
-                    &super::PairConstants::of_pair(ri, rj, team.mass[i], team.mass[j], &constants),
-                    normal,
-                    overlap,
-                    &mut history,
-                    dt,
-                    &material,
-                    &constants,
-                    shared.tangent_ratio,
+                records.set_output(
+                    pair,
+                    &PairOutput {
+                        force_i: force_on_i,
+                        twist: [0.0; 3],
+                        normal_abs: 0.0,
+                        active: within_reach,
+                        touching: false,
+                    },
                 );
-                records.set_history(pair, history);
-                sub(&mut force_on_i, scale(normal, contact.normal));
-                add(&mut force_on_i, contact.tangential);
-                out.twist = cross(normal, contact.tangential);
-                out.normal_abs = contact.normal.abs();
-                out.touching = true;
             } else {
-                records.set_history(pair, [0.0; 3]);
+                // Without cohesion a pair not touching exerts nothing.
+                records.set_silent(pair);
             }
-            out.force_i = force_on_i;
-            records.set_output(pair, &out);
+            if batch.len == lanes::LANES {
+                drain(shared, &law, &mut batch, &mut worst);
+            }
         }
     }
-
+    drain(shared, &law, &mut batch, &mut worst);
     worst
+}
+
+/// A touching pair waiting for its batch.
+#[derive(Clone, Copy, Default)]
+struct Pending {
+    pair: usize,
+    i: usize,
+    j: usize,
+    /// `x_j - x_i`, periodic [m].
+    d: [f64; 3],
+    distance: f64,
+    /// Surface gap, negative [m].
+    gap: f64,
+}
+
+#[derive(Default)]
+struct Batch {
+    pending: [Pending; lanes::LANES],
+    len: usize,
+    input: lanes::ContactInputs,
+    output: lanes::ContactOutputs,
+}
+
+/// Runs the contact law of the batch's pairs and stores their outputs, in
+/// pair order.
+fn drain(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, worst: &mut (f64, usize)) {
+    let n = batch.len;
+    if n == 0 {
+        return;
+    }
+    let team = &shared.team;
+    let kin = team.kinematics;
+    let records = team.pairs;
+    let material = team.material;
+    let constants = team.constants;
+    for (lane, p) in batch.pending[..n].iter().enumerate() {
+        let (ri, rj) = (team.radius[p.i], team.radius[p.j]);
+        let normal = scale(p.d, 1.0 / p.distance);
+        let (vi, vj) = (kin.velocity(p.i), kin.velocity(p.j));
+        let (wi, wj) = (kin.omega(p.i), kin.omega(p.j));
+        let history = records.history(p.pair);
+        let input = &mut batch.input;
+        for k in 0..3 {
+            input.normal[k][lane] = normal[k];
+            input.velocity_difference[k][lane] = vi[k] - vj[k];
+            input.spin[k][lane] = ri * wi[k] + rj * wj[k];
+            input.history[k][lane] = history[k];
+        }
+        input.overlap[lane] = -p.gap;
+        let constants_of_pair = super::PairConstants::of_pair(ri, rj, team.mass[p.i], team.mass[p.j], &constants);
+        lanes::set_pair_constants(input, lane, &constants_of_pair);
+    }
+    lanes::pair_contacts(&batch.input, law, &mut batch.output);
+    let input = &batch.input;
+    let output = &batch.output;
+    for (lane, p) in batch.pending[..n].iter().enumerate() {
+        let (ri, rj) = (team.radius[p.i], team.radius[p.j]);
+        let overlap = input.overlap[lane];
+        let ratio = overlap / ri.min(rj);
+        if ratio > worst.0 {
+            *worst = (ratio, p.i);
+        }
+        let normal = [input.normal[0][lane], input.normal[1][lane], input.normal[2][lane]];
+        let normal_force = output.normal_force[lane];
+        let tangential = [
+            output.tangential[0][lane],
+            output.tangential[1][lane],
+            output.tangential[2][lane],
+        ];
+        records.set_history(
+            p.pair,
+            [
+                output.history[0][lane],
+                output.history[1][lane],
+                output.history[2][lane],
+            ],
+        );
+        let mut force_on_i = [0.0; 3];
+        if material.hamaker_j > 0.0 && p.gap < constants.vdw_cutoff_m {
+            let attraction = forces::vdw_spheres(material.hamaker_j, ri, rj, p.gap.max(material.minimum_separation_m));
+            force_on_i = scale(normal, attraction);
+        }
+        sub(&mut force_on_i, scale(normal, normal_force));
+        add(&mut force_on_i, tangential);
+        records.set_output(
+            p.pair,
+            &PairOutput {
+                force_i: force_on_i,
+                twist: cross(normal, tangential),
+                normal_abs: normal_force.abs(),
+                active: true,
+                touching: true,
+            },
+        );
+    }
+    batch.len = 0;
 }
 
 /// What one worker's particle pass measured.
@@ -813,21 +918,21 @@ fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool) -> Pa
         let mut total_t = [0.0; 3];
         let mut total_roll = 0.0;
         let mut total_count = 0u32;
+        // Pairs apart are summed too, as zeros (see `PairRecords::output`):
+        // skipping them was a mispredicted branch.
         for pair in list.offsets[i]..list.offsets[i + 1] {
-            if let Some(out) = records.output(pair) {
-                add(&mut total_f, out.force_i);
-                add(&mut total_t, scale(out.twist, r));
-                total_roll += mu_r * r * out.normal_abs;
-                total_count += u32::from(out.touching);
-            }
+            let out = records.output(pair);
+            add(&mut total_f, out.force_i);
+            add(&mut total_t, scale(out.twist, r));
+            total_roll += mu_r * r * out.normal_abs;
+            total_count += u32::from(out.touching);
         }
         for &pair in &list.by_partner[list.partner_offsets[i]..list.partner_offsets[i + 1]] {
-            if let Some(out) = records.output(pair as usize) {
-                sub(&mut total_f, out.force_i);
-                add(&mut total_t, scale(out.twist, r));
-                total_roll += mu_r * r * out.normal_abs;
-                total_count += u32::from(out.touching);
-            }
+            let out = records.output(pair as usize);
+            sub(&mut total_f, out.force_i);
+            add(&mut total_t, scale(out.twist, r));
+            total_roll += mu_r * r * out.normal_abs;
+            total_count += u32::from(out.touching);
         }
         let x = kin.position(i);
         let mut v = kin.velocity(i);
