@@ -166,14 +166,22 @@ impl NeighbourList {
                     row.clear();
                     let p = positions[i];
                     let (ix, iy, iz) = cell_of(&p);
+                    // The neighbour columns, wrapped without an integer
+                    // division in the loop (27 of them a particle were most
+                    // of a rebuild's time).
+                    let wrapped = |i: usize, o: usize, cells: usize| {
+                        let v = i + o;
+                        if v >= cells { v - cells } else { v }
+                    };
                     for dy in [-1isize, 0, 1] {
                         let jy = iy as isize + dy;
                         if jy < 0 || jy >= ny as isize {
                             continue;
                         }
                         for &ox in &offsets_x {
+                            let jx = wrapped(ix, ox, nx);
                             for &oz in &offsets_z {
-                                let c = index((ix + ox) % nx, jy as usize, (iz + oz) % nz);
+                                let c = index(jx, jy as usize, wrapped(iz, oz, nz));
                                 for &j in &members[start[c]..start[c + 1]] {
                                     if (j as usize) <= i {
                                         continue;

@@ -409,6 +409,10 @@ pub(super) struct Own<'a> {
     pub rolling: &'a mut [f64],
     pub contacts: &'a mut [u32],
     pub wall_history: &'a mut [[f64; 3]],
+    /// Position, velocity and spin at the last full step, kept while the
+    /// shared kinematics already hold the next step's drift (see
+    /// [`worker`]).
+    pub full_step: &'a mut [[[f64; 3]; 3]],
 }
 
 /// The thread 0 side effects: progress reports and the history.
@@ -490,6 +494,14 @@ fn worker(
     let team = &shared.team;
     let skin = team.constants.skin_m;
     let mut at = start;
+    // In a run, the particle pass of step n also gives the first half kick
+    // and the drift of step n + 1, as soon as a particle's force is known:
+    // one pass over the particles and one barrier fewer a step. The shared
+    // kinematics then hold step n + 1's drift while the run decides whether
+    // step n was its last; if it was, each worker puts back its particles'
+    // full-step state, kept in `own.full_step`. The operations are those of
+    // the separate passes, in the same order, so the bits are the same.
+    let drift_ahead = matches!(goal, Goal::Run { .. });
     loop {
         if at == Start::Drift {
             let moved = kick_and_drift(shared, &mut own);
@@ -501,6 +513,7 @@ fn worker(
             }
         }
         at = Start::Drift;
+        let mut drifted = false;
 
         // Pair forces of the worker's rows.
         let (ratio, particle) = pair_pass(shared, own.range.clone());
@@ -520,7 +533,7 @@ fn worker(
 
         // Gather, plate, field, second half kick.
         let kick_after = !matches!(goal, Goal::Initial);
-        let stats = particle_pass(shared, &mut own, kick_after);
+        let stats = particle_pass(shared, &mut own, kick_after, drift_ahead);
         let slot = &shared.slots[me];
         store_f64(&slot.kinetic, stats.kinetic);
         store_f64(&slot.max_speed_sq, stats.max_speed_sq);
@@ -528,7 +541,20 @@ fn worker(
         store_f64(&slot.wall_worst_ratio, stats.wall_worst.0);
         slot.wall_worst_particle.store(stats.wall_worst.1 as u64, RELAXED);
         slot.bad.store(stats.bad.map_or(0, |b| b as u64 + 1), RELAXED);
+        store_f64(&slot.moved_sq, stats.moved_sq);
         shared.barrier.wait();
+        if drift_ahead {
+            drifted = true;
+        }
+        // Every way out of step n from here restores its full-step state.
+        macro_rules! finish {
+            ($end:expr) => {{
+                if drifted {
+                    restore_full_step(shared, &own);
+                }
+                return ($end, clock);
+            }};
+        }
         // Every worker combines the slots in worker order, so all agree.
         let mut kinetic = 0.0;
         let mut max_speed_sq = 0.0f64;
@@ -556,33 +582,27 @@ fn worker(
             clock.time_s += team.constants.dt_s;
         }
         if let Err(e) = check_overlap(team, clock.steps, wall_ratio, wall_particle) {
-            return (End::Failed(e), clock);
+            finish!(End::Failed(e));
         }
         if let Some(particle) = bad {
-            return (
-                End::Failed(DemError::Unstable {
-                    step: clock.steps,
-                    particle,
-                    reason: "its position or velocity is not a number".to_string(),
-                }),
-                clock,
-            );
+            finish!(End::Failed(DemError::Unstable {
+                step: clock.steps,
+                particle,
+                reason: "its position or velocity is not a number".to_string(),
+            }));
         }
         if kick_after && kinetic > team.kinetic_budget_j {
-            return (
-                End::EnergyBudget {
-                    step: clock.steps,
-                    kinetic_j: kinetic,
-                    budget_j: team.kinetic_budget_j,
-                },
-                clock,
-            );
+            finish!(End::EnergyBudget {
+                step: clock.steps,
+                kinetic_j: kinetic,
+                budget_j: team.kinetic_budget_j,
+            });
         }
         clock.kinetic_energy_j = kinetic;
         clock.max_speed_m_per_s = max_speed_sq.sqrt();
         clock.deposited = deposited;
         let (fixed_steps, report_every) = match goal {
-            Goal::Initial | Goal::OneStep => return (End::Done(None), clock),
+            Goal::Initial | Goal::OneStep => finish!(End::Done(None)),
             Goal::Run {
                 fixed_steps,
                 report_every,
@@ -617,22 +637,44 @@ fn worker(
             }
             shared.barrier.wait();
             if shared.cancelled.load(RELAXED) {
-                return (End::Done(Some(RunStatus::Cancelled)), clock);
+                finish!(End::Done(Some(RunStatus::Cancelled)));
             }
         }
         match fixed_steps {
-            Some(limit) if clock.steps >= limit => return (End::Done(Some(RunStatus::StepsDone)), clock),
-            Some(_) => continue,
-            None => {}
+            Some(limit) if clock.steps >= limit => finish!(End::Done(Some(RunStatus::StepsDone))),
+            Some(_) => {}
+            None => {
+                if clock.calm_steps >= team.settle_steps {
+                    finish!(End::Done(Some(RunStatus::Settled)));
+                }
+                if clock.time_s >= team.constants.max_time_s {
+                    finish!(End::Done(Some(RunStatus::NotSettled)));
+                }
+            }
         }
-        if clock.calm_steps >= team.settle_steps {
-            return (End::Done(Some(RunStatus::Settled)), clock);
-        }
-        if clock.time_s >= team.constants.max_time_s {
-            return (End::Done(Some(RunStatus::NotSettled)), clock);
+        // Step n + 1 goes on; its drift is done if it was drifted ahead.
+        if drifted {
+            let moved = shared.slots.iter().map(|s| load_f64(&s.moved_sq)).fold(0.0, f64::max);
+            if moved > 0.25 * skin * skin || team.list_stale {
+                return (End::Rebuild, clock);
+            }
+            at = Start::Forces;
         }
     }
 }
+
+/// Puts the worker's particles back to their full-step state.
+fn restore_full_step(shared: &Shared<'_>, own: &Own<'_>) {
+    let kin = shared.team.kinematics;
+    for (k, i) in own.range.clone().enumerate() {
+        let [x, v, w] = own.full_step[k];
+        kin.set(i, 0, x);
+        kin.set(i, 1, v);
+        kin.set(i, 2, w);
+    }
+}
+
+
 
 /// The particle number in a slot.
 fn number(team: &Team<'_>, slot: usize) -> usize {
@@ -889,12 +931,15 @@ struct ParticleStats {
     deposited: usize,
     wall_worst: (f64, usize),
     bad: Option<usize>,
+    /// Largest squared displacement since the list was built, after the
+    /// drift of the next step (zero when not drifted ahead).
+    moved_sq: f64,
 }
 
 /// Per particle: gathers the pair forces (its rows as i, the transpose as
 /// j, each sorted by particle number), adds the plate and the field, and,
 /// when `kick_after`, gives the second half kick.
-fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool) -> ParticleStats {
+fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool, drift_ahead: bool) -> ParticleStats {
     let team = &shared.team;
     let list = team.list;
     let kin = team.kinematics;
@@ -911,7 +956,10 @@ fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool) -> Pa
         deposited: 0,
         wall_worst: (0.0, 0),
         bad: None,
+        moved_sq: 0.0,
     };
+    let (sx, sz) = (constants.side_x_m, constants.side_z_m);
+    let reference = &list.reference;
     for (k, i) in own.range.clone().enumerate() {
         let r = team.radius[i];
         let mut total_f = [0.0; 3];
@@ -991,8 +1039,10 @@ fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool) -> Pa
                 total_roll,
                 half,
             );
-            kin.set(i, 1, v);
-            kin.set(i, 2, w);
+            if !drift_ahead {
+                kin.set(i, 1, v);
+                kin.set(i, 2, w);
+            }
         }
         let speed_sq = dot(v, v);
         let kinetic = 0.5 * team.mass[i] * speed_sq + 0.5 * dot(w, w) / team.inverse_inertia[i];
@@ -1004,6 +1054,33 @@ fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool) -> Pa
         stats.deposited += usize::from(total_count > 0);
         if overlap_ratio > stats.wall_worst.0 {
             stats.wall_worst = (overlap_ratio, i);
+        }
+        if kick_after && drift_ahead {
+            // Step n + 1: first half kick and drift, as `kick_and_drift`.
+            own.full_step[k] = [x, v, w];
+            kick(
+                &mut v,
+                &mut w,
+                &total_f,
+                &total_t,
+                team.inverse_mass[i],
+                team.inverse_inertia[i],
+                total_roll,
+                half,
+            );
+            let mut x = x;
+            x[0] = wrap(x[0] + dt * v[0], sx);
+            x[1] += dt * v[1];
+            x[2] = wrap(x[2] + dt * v[2], sz);
+            kin.set(i, 0, x);
+            kin.set(i, 1, v);
+            kin.set(i, 2, w);
+            if let Some(r) = reference.get(i) {
+                let dx = periodic(x[0] - r[0], sx);
+                let dy = x[1] - r[1];
+                let dz = periodic(x[2] - r[2], sz);
+                stats.moved_sq = stats.moved_sq.max(dx * dx + dy * dy + dz * dz);
+            }
         }
     }
     stats
