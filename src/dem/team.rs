@@ -313,8 +313,6 @@ impl SpinBarrier {
 #[repr(align(128))]
 #[derive(Default)]
 struct Slot {
-    pair_worst_ratio: AtomicU64,
-    pair_worst_particle: AtomicU64,
     kinetic: AtomicU64,
     max_speed_sq: AtomicU64,
     deposited: AtomicU64,
@@ -426,6 +424,15 @@ struct Shared<'a> {
     team: Team<'a>,
     barrier: SpinBarrier,
     slots: Vec<Slot>,
+    /// Blocks of rows claimed in turn by whichever worker is free (the
+    /// pair pass's cost follows the contacts, which gather where the bed
+    /// is, so fixed ranges left one worker waiting): claims so far.
+    pair_claims: AtomicUsize,
+    /// Rows per block.
+    pair_block_rows: usize,
+    /// Each block's largest overlap ratio and its row slot, combined in
+    /// block order so the result does not depend on who did which block.
+    block_worst: Vec<[AtomicU64; 2]>,
     cancelled: AtomicBool,
     tangent_ratio: f64,
 }
@@ -442,10 +449,16 @@ pub(super) fn run_segment(
 ) -> (End, Clock) {
     let threads = team.threads.max(1);
     let tangent_ratio = (2.0 - team.material.poisson_ratio) / (2.0 * (1.0 - team.material.poisson_ratio));
+    let n = team.radius.len();
+    let pair_block_rows = n.div_ceil(8 * threads).max(1);
+    let blocks = n.div_ceil(pair_block_rows);
     let shared = Shared {
         team,
         barrier: SpinBarrier::new(threads),
         slots: (0..threads).map(|_| Slot::default()).collect(),
+        pair_claims: AtomicUsize::new(0),
+        pair_block_rows,
+        block_worst: (0..blocks).map(|_| [AtomicU64::new(0), AtomicU64::new(0)]).collect(),
         cancelled: AtomicBool::new(false),
         tangent_ratio,
     };
@@ -502,6 +515,7 @@ fn worker(
     // full-step state, kept in `own.full_step`. The operations are those of
     // the separate passes, in the same order, so the bits are the same.
     let drift_ahead = matches!(goal, Goal::Run { .. });
+    let mut pair_passes = 0usize;
     loop {
         if at == Start::Drift {
             let moved = kick_and_drift(shared, &mut own);
@@ -516,16 +530,28 @@ fn worker(
         let mut drifted = false;
 
         // Pair forces of the worker's rows.
-        let (ratio, particle) = pair_pass(shared, own.range.clone());
-        store_f64(&shared.slots[me].pair_worst_ratio, ratio);
-        shared.slots[me].pair_worst_particle.store(particle as u64, RELAXED);
+        // Each pass takes exactly `blocks + threads` claims: every worker
+        // claims until it draws past the last block, once.
+        let blocks = shared.block_worst.len();
+        let base = pair_passes * (blocks + team.threads);
+        pair_passes += 1;
+        loop {
+            let block = shared.pair_claims.fetch_add(1, RELAXED) - base;
+            if block >= blocks {
+                break;
+            }
+            let rows = block * shared.pair_block_rows..((block + 1) * shared.pair_block_rows).min(team.radius.len());
+            let (ratio, particle) = pair_pass(shared, rows);
+            store_f64(&shared.block_worst[block][0], ratio);
+            shared.block_worst[block][1].store(particle as u64, RELAXED);
+        }
         shared.barrier.wait();
-        let (ratio, particle) = worst(shared.slots.iter().map(|s| {
-            (
-                load_f64(&s.pair_worst_ratio),
-                s.pair_worst_particle.load(RELAXED) as usize,
-            )
-        }));
+        let (ratio, particle) = worst(
+            shared
+                .block_worst
+                .iter()
+                .map(|b| (load_f64(&b[0]), b[1].load(RELAXED) as usize)),
+        );
         let particle = number(team, particle);
         if let Err(e) = check_overlap(team, clock.steps, ratio, particle) {
             return (End::Failed(e), clock);
