@@ -700,8 +700,6 @@ fn restore_full_step(shared: &Shared<'_>, own: &Own<'_>) {
     }
 }
 
-
-
 /// The particle number in a slot.
 fn number(team: &Team<'_>, slot: usize) -> usize {
     team.list.order.get(slot).map_or(slot, |&i| i as usize)
@@ -825,7 +823,7 @@ fn pair_pass(shared: &Shared<'_>, rows: Range<usize>) -> (f64, usize) {
             records.set_history(pair, history.map(|h| if touching { h } else { 0.0 }));
             if material.hamaker_j > 0.0 {
                 let mut force_on_i = [0.0; 3];
-                if within_reach && gap < constants.vdw_cutoff_m {
+                if within_reach && !touching && gap < constants.vdw_cutoff_m {
                     let normal = scale(d, 1.0 / distance);
                     let attraction =
                         forces::vdw_spheres(material.hamaker_j, ri, rj, gap.max(material.minimum_separation_m));
