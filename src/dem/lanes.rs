@@ -115,24 +115,7 @@ fn select(condition: bool, a: f64, b: f64) -> f64 {
 pub(super) fn pair_contacts(input: &ContactInputs, law: &LawConstants, out: &mut ContactOutputs) {
     if law.sliding_friction <= 0.0 {
         for l in 0..LANES {
-            let n = [input.normal[0][l], input.normal[1][l], input.normal[2][l]];
-            let s = [input.spin[0][l], input.spin[1][l], input.spin[2][l]];
-            let dv = [
-                input.velocity_difference[0][l],
-                input.velocity_difference[1][l],
-                input.velocity_difference[2][l],
-            ];
-            let turn = [
-                s[1] * n[2] - s[2] * n[1],
-                s[2] * n[0] - s[0] * n[2],
-                s[0] * n[1] - s[1] * n[0],
-            ];
-            let rel = [dv[0] + turn[0], dv[1] + turn[1], dv[2] + turn[2]];
-            let overlap = input.overlap[l];
-            let root = overlap.sqrt();
-            let closing = rel[0] * n[0] + rel[1] * n[1] + rel[2] * n[2];
-            let damping = input.damping[l] * root.sqrt();
-            out.normal_force[l] = input.stiffness[l] * overlap * root + damping * closing;
+            out.normal_force[l] = normal_part(input, l).normal_force;
             for k in 0..3 {
                 out.tangential[k][l] = 0.0;
                 out.history[k][l] = 0.0;
@@ -143,26 +126,13 @@ pub(super) fn pair_contacts(input: &ContactInputs, law: &LawConstants, out: &mut
     let dt = law.dt;
     let mu = law.sliding_friction;
     for l in 0..LANES {
-        let n = [input.normal[0][l], input.normal[1][l], input.normal[2][l]];
-        let s = [input.spin[0][l], input.spin[1][l], input.spin[2][l]];
-        let dv = [
-            input.velocity_difference[0][l],
-            input.velocity_difference[1][l],
-            input.velocity_difference[2][l],
-        ];
-        // pair_contact: the contact point's velocity, (v_i - v_j) + s x n.
-        let turn = [
-            s[1] * n[2] - s[2] * n[1],
-            s[2] * n[0] - s[0] * n[2],
-            s[0] * n[1] - s[1] * n[0],
-        ];
-        let rel = [dv[0] + turn[0], dv[1] + turn[1], dv[2] + turn[2]];
-        // contact_law, line by line.
-        let overlap = input.overlap[l];
-        let root = overlap.sqrt();
-        let closing = rel[0] * n[0] + rel[1] * n[1] + rel[2] * n[2];
-        let damping = input.damping[l] * root.sqrt();
-        let normal_force = input.stiffness[l] * overlap * root + damping * closing;
+        let NormalPart {
+            n,
+            rel,
+            closing,
+            overlap,
+            normal_force,
+        } = normal_part(input, l);
         let slip = [
             rel[0] - closing * n[0],
             rel[1] - closing * n[1],
@@ -213,6 +183,45 @@ pub(super) fn pair_contacts(input: &ContactInputs, law: &LawConstants, out: &mut
             out.history[k][l] = xi[k];
             out.tangential[k][l] = select(spring, select(capped, t[k] * cap, t[k]), 0.0);
         }
+    }
+}
+
+/// One lane's contact-point velocity and normal force.
+struct NormalPart {
+    n: [f64; 3],
+    rel: [f64; 3],
+    closing: f64,
+    overlap: f64,
+    normal_force: f64,
+}
+
+#[inline(always)]
+fn normal_part(input: &ContactInputs, l: usize) -> NormalPart {
+    let n = [input.normal[0][l], input.normal[1][l], input.normal[2][l]];
+    let s = [input.spin[0][l], input.spin[1][l], input.spin[2][l]];
+    let dv = [
+        input.velocity_difference[0][l],
+        input.velocity_difference[1][l],
+        input.velocity_difference[2][l],
+    ];
+    // pair_contact: the contact point's velocity, (v_i - v_j) + s x n.
+    let turn = [
+        s[1] * n[2] - s[2] * n[1],
+        s[2] * n[0] - s[0] * n[2],
+        s[0] * n[1] - s[1] * n[0],
+    ];
+    let rel = [dv[0] + turn[0], dv[1] + turn[1], dv[2] + turn[2]];
+    // contact_law, line by line.
+    let overlap = input.overlap[l];
+    let root = overlap.sqrt();
+    let closing = rel[0] * n[0] + rel[1] * n[1] + rel[2] * n[2];
+    let damping = input.damping[l] * root.sqrt();
+    NormalPart {
+        n,
+        rel,
+        closing,
+        overlap,
+        normal_force: input.stiffness[l] * overlap * root + damping * closing,
     }
 }
 

@@ -732,9 +732,7 @@ fn kick_and_drift(shared: &Shared<'_>, own: &mut Own<'_>) -> f64 {
     let team = &shared.team;
     let dt = team.constants.dt_s;
     let half = 0.5 * dt;
-    let (sx, sz) = (team.constants.side_x_m, team.constants.side_z_m);
     let kin = team.kinematics;
-    let reference = &team.list.reference;
     let mut moved = 0.0f64;
     for (k, i) in own.range.clone().enumerate() {
         let mut v = kin.velocity(i);
@@ -749,21 +747,31 @@ fn kick_and_drift(shared: &Shared<'_>, own: &mut Own<'_>) -> f64 {
             own.rolling[k],
             half,
         );
-        let mut x = kin.position(i);
-        x[0] = wrap(x[0] + dt * v[0], sx);
-        x[1] += dt * v[1];
-        x[2] = wrap(x[2] + dt * v[2], sz);
-        kin.set(i, 0, x);
-        kin.set(i, 1, v);
-        kin.set(i, 2, w);
-        if let Some(r) = reference.get(i) {
-            let dx = periodic(x[0] - r[0], sx);
-            let dy = x[1] - r[1];
-            let dz = periodic(x[2] - r[2], sz);
-            moved = moved.max(dx * dx + dy * dy + dz * dz);
-        }
+        moved = moved.max(drift(team, i, kin.position(i), v, w));
     }
     moved
+}
+
+/// Drifts particle `i` from `x` over a step at its half-step velocity `v`
+/// and stores position, velocity and spin; returns its squared displacement
+/// since the list was built (zero for a particle the list does not know).
+#[inline]
+fn drift(team: &Team<'_>, i: usize, mut x: [f64; 3], v: [f64; 3], w: [f64; 3]) -> f64 {
+    let dt = team.constants.dt_s;
+    let (sx, sz) = (team.constants.side_x_m, team.constants.side_z_m);
+    x[0] = wrap(x[0] + dt * v[0], sx);
+    x[1] += dt * v[1];
+    x[2] = wrap(x[2] + dt * v[2], sz);
+    let kin = team.kinematics;
+    kin.set(i, 0, x);
+    kin.set(i, 1, v);
+    kin.set(i, 2, w);
+    team.list.reference.get(i).map_or(0.0, |r| {
+        let dx = periodic(x[0] - r[0], sx);
+        let dy = x[1] - r[1];
+        let dz = periodic(x[2] - r[2], sz);
+        dx * dx + dy * dy + dz * dz
+    })
 }
 
 /// Every listed pair's forces at the current positions (with the
@@ -982,8 +990,6 @@ fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool, drift
         bad: None,
         moved_sq: 0.0,
     };
-    let (sx, sz) = (constants.side_x_m, constants.side_z_m);
-    let reference = &list.reference;
     for (k, i) in own.range.clone().enumerate() {
         let r = team.radius[i];
         let mut total_f = [0.0; 3];
@@ -1092,19 +1098,7 @@ fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool, drift
                 total_roll,
                 half,
             );
-            let mut x = x;
-            x[0] = wrap(x[0] + dt * v[0], sx);
-            x[1] += dt * v[1];
-            x[2] = wrap(x[2] + dt * v[2], sz);
-            kin.set(i, 0, x);
-            kin.set(i, 1, v);
-            kin.set(i, 2, w);
-            if let Some(r) = reference.get(i) {
-                let dx = periodic(x[0] - r[0], sx);
-                let dy = x[1] - r[1];
-                let dz = periodic(x[2] - r[2], sz);
-                stats.moved_sq = stats.moved_sq.max(dx * dx + dy * dy + dz * dz);
-            }
+            stats.moved_sq = stats.moved_sq.max(drift(team, i, x, v, w));
         }
     }
     stats
