@@ -1058,10 +1058,12 @@ fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool, drift
         own.torque[k] = total_t;
         own.rolling[k] = total_roll;
         own.contacts[k] = total_count;
-        if kick_after {
+        // Both half kicks of this force: the second of step n and, ahead,
+        // the first of step n + 1.
+        let half_kick = |v: &mut [f64; 3], w: &mut [f64; 3]| {
             kick(
-                &mut v,
-                &mut w,
+                v,
+                w,
                 &total_f,
                 &total_t,
                 team.inverse_mass[i],
@@ -1069,6 +1071,9 @@ fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool, drift
                 total_roll,
                 half,
             );
+        };
+        if kick_after {
+            half_kick(&mut v, &mut w);
             if !drift_ahead {
                 kin.set(i, 1, v);
                 kin.set(i, 2, w);
@@ -1088,16 +1093,7 @@ fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool, drift
         if kick_after && drift_ahead {
             // Step n + 1: first half kick and drift, as `kick_and_drift`.
             own.full_step[k] = [x, v, w];
-            kick(
-                &mut v,
-                &mut w,
-                &total_f,
-                &total_t,
-                team.inverse_mass[i],
-                team.inverse_inertia[i],
-                total_roll,
-                half,
-            );
+            half_kick(&mut v, &mut w);
             stats.moved_sq = stats.moved_sq.max(drift(team, i, x, v, w));
         }
     }
