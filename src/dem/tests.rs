@@ -422,26 +422,50 @@ fn an_overlap_beyond_the_limit_stops_the_run_naming_step_and_particle() {
 
 /// 800 particles (enough for a team of three workers, see `team_size`) for
 /// `steps` steps, by `run` or by single `step` calls.
-fn small_run(threads: usize, steps: u64, single_steps: bool) -> Vec<[f64; 3]> {
+/// How `small_run` gets there.
+#[derive(Clone, Copy)]
+enum Stepping {
+    /// `run` with a step count.
+    Run,
+    /// `step`, one at a time.
+    Single,
+    /// `run` with the cancel flag already set, so it stops at its first
+    /// report (`steps` is the report interval).
+    Cancelled,
+}
+
+/// Positions, velocities and spins after `steps` steps of an 800-particle
+/// scene on `threads` workers.
+fn small_run(threads: usize, steps: u64, stepping: Stepping) -> Vec<[f64; 3]> {
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
     pool.install(|| {
         let mut scene = DemScene::default();
         scene.particles = 800;
         scene.field.field_v_per_m = 1e5;
         let mut sim = Simulation::new(scene).unwrap();
-        if single_steps {
-            for _ in 0..steps {
-                sim.step().unwrap();
+        match stepping {
+            Stepping::Single => {
+                for _ in 0..steps {
+                    sim.step().unwrap();
+                }
             }
-        } else {
-            let status = sim
-                .run(Some(steps), 500, &AtomicBool::new(false), &mut |_| {}, &mut Vec::new())
-                .unwrap();
-            assert_eq!(status, RunStatus::StepsDone);
+            Stepping::Run => {
+                let status = sim
+                    .run(Some(steps), 500, &AtomicBool::new(false), &mut |_| {}, &mut Vec::new())
+                    .unwrap();
+                assert_eq!(status, RunStatus::StepsDone);
+            }
+            Stepping::Cancelled => {
+                let status = sim
+                    .run(None, steps, &AtomicBool::new(true), &mut |_| {}, &mut Vec::new())
+                    .unwrap();
+                assert_eq!(status, RunStatus::Cancelled);
+            }
         }
         assert_eq!(sim.steps, steps);
         assert!(sim.neighbours.builds > 1, "the run crossed list rebuilds");
-        sim.particles.position.clone()
+        let p = &sim.particles;
+        [p.position.clone(), p.velocity.clone(), p.omega.clone()].concat()
     })
 }
 
@@ -453,18 +477,32 @@ fn bits(positions: &[[f64; 3]]) -> Vec<[u64; 3]> {
 fn same_scene_seed_and_threads_give_bit_identical_runs() {
     for threads in [1, 2] {
         assert_eq!(
-            bits(&small_run(threads, 3000, false)),
-            bits(&small_run(threads, 3000, false)),
+            bits(&small_run(threads, 3000, Stepping::Run)),
+            bits(&small_run(threads, 3000, Stepping::Run)),
             "{threads} threads"
         );
     }
     // Every sum runs in pair order, whatever worker did what: even the
     // thread count does not change a bit (three workers on two cores too),
-    // nor does stepping one step at a time.
-    let one = bits(&small_run(1, 3000, false));
-    assert_eq!(one, bits(&small_run(2, 3000, false)));
-    assert_eq!(one, bits(&small_run(3, 3000, false)));
-    assert_eq!(one, bits(&small_run(2, 3000, true)));
+    // nor does stepping one step at a time (a run drifts each step ahead
+    // of its stop decision; `step` does not).
+    let one = bits(&small_run(1, 3000, Stepping::Run));
+    assert_eq!(one, bits(&small_run(2, 3000, Stepping::Run)));
+    assert_eq!(one, bits(&small_run(3, 3000, Stepping::Run)));
+    assert_eq!(one, bits(&small_run(2, 3000, Stepping::Single)));
+}
+
+#[test]
+fn a_cancelled_run_leaves_the_state_of_its_last_full_step() {
+    // The run has already drifted step 3001 when it sees the flag at its
+    // report of step 3000; what it leaves must be step 3000 exactly.
+    for threads in [1, 2] {
+        assert_eq!(
+            bits(&small_run(threads, 3000, Stepping::Cancelled)),
+            bits(&small_run(threads, 3000, Stepping::Single)),
+            "{threads} threads"
+        );
+    }
 }
 
 #[test]
