@@ -173,27 +173,38 @@ impl NeighbourList {
                         let v = i + o;
                         if v >= cells { v - cells } else { v }
                     };
+                    let mut scan = |cells: std::ops::Range<usize>| {
+                        for &j in &members[start[cells.start]..start[cells.end]] {
+                            if (j as usize) <= i {
+                                continue;
+                            }
+                            let q = positions[j as usize];
+                            let dx = periodic(q[0] - p[0], geometry.side_x);
+                            let dy = q[1] - p[1];
+                            let dz = periodic(q[2] - p[2], geometry.side_z);
+                            let range = radii[i] + radii[j as usize] + geometry.reach;
+                            if dx * dx + dy * dy + dz * dz < range * range {
+                                row.push(j);
+                            }
+                        }
+                    };
+                    // Away from the x sides the three cells along x are
+                    // adjacent in `members`: one run instead of three.
+                    let x_run = nx >= 3 && ix >= 1 && ix + 1 < nx;
                     for dy in [-1isize, 0, 1] {
                         let jy = iy as isize + dy;
                         if jy < 0 || jy >= ny as isize {
                             continue;
                         }
-                        for &ox in &offsets_x {
-                            let jx = wrapped(ix, ox, nx);
-                            for &oz in &offsets_z {
-                                let c = index(jx, jy as usize, wrapped(iz, oz, nz));
-                                for &j in &members[start[c]..start[c + 1]] {
-                                    if (j as usize) <= i {
-                                        continue;
-                                    }
-                                    let q = positions[j as usize];
-                                    let dx = periodic(q[0] - p[0], geometry.side_x);
-                                    let dy = q[1] - p[1];
-                                    let dz = periodic(q[2] - p[2], geometry.side_z);
-                                    let range = radii[i] + radii[j as usize] + geometry.reach;
-                                    if dx * dx + dy * dy + dz * dz < range * range {
-                                        row.push(j);
-                                    }
+                        for &oz in &offsets_z {
+                            let jz = wrapped(iz, oz, nz);
+                            if x_run {
+                                let first = index(ix - 1, jy as usize, jz);
+                                scan(first..first + 3);
+                            } else {
+                                for &ox in &offsets_x {
+                                    let c = index(wrapped(ix, ox, nx), jy as usize, jz);
+                                    scan(c..c + 1);
                                 }
                             }
                         }
