@@ -334,6 +334,58 @@ mod tests {
         assert_eq!(list.builds, 2);
     }
 
+    /// The cell search must find exactly the pairs within range that an
+    /// all-pairs search finds, in the middle of the box and across its
+    /// periodic sides, with unequal radii.
+    #[test]
+    fn the_list_holds_exactly_the_pairs_an_all_pairs_search_finds() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let (side_x, side_z) = (12.0, 9.0);
+        let n = 900;
+        let radii: Vec<f64> = (0..n).map(|_| rng.random_range(0.15..0.3)).collect();
+        let positions: Vec<[f64; 3]> = (0..n)
+            .map(|_| {
+                [
+                    rng.random_range(0.0..side_x),
+                    rng.random_range(0.0..4.0),
+                    rng.random_range(0.0..side_z),
+                ]
+            })
+            .collect();
+        let geometry = Geometry {
+            side_x,
+            side_z,
+            reach: 0.1,
+            max_radius: 0.3,
+        };
+        let mut list = NeighbourList::default();
+        list.rebuild(&positions, &radii, &geometry, 3);
+        let mut listed = Vec::new();
+        for a in 0..n {
+            let i = list.order[a];
+            for pair in list.offsets[a]..list.offsets[a + 1] {
+                listed.push((i, list.order[list.partners[pair] as usize]));
+            }
+        }
+        listed.sort_unstable();
+        let mut expected = Vec::new();
+        for i in 0..n {
+            for j in i + 1..n {
+                let (p, q) = (positions[i], positions[j]);
+                let dx = periodic(q[0] - p[0], side_x);
+                let dy = q[1] - p[1];
+                let dz = periodic(q[2] - p[2], side_z);
+                let range = radii[i] + radii[j] + geometry.reach;
+                if dx * dx + dy * dy + dz * dz < range * range {
+                    expected.push((i as u32, j as u32));
+                }
+            }
+        }
+        assert!(expected.len() > 500, "a dense enough test: {} pairs", expected.len());
+        assert_eq!(listed, expected);
+    }
+
     #[test]
     fn minimum_image() {
         assert!((periodic(9.8, 10.0) - (-0.2)).abs() < 1e-12);
