@@ -166,9 +166,9 @@ impl NeighbourList {
                     row.clear();
                     let p = positions[i];
                     let (ix, iy, iz) = cell_of(&p);
-                    // The neighbour columns, wrapped without an integer
-                    // division in the loop (27 of them a particle were most
-                    // of a rebuild's time).
+                    // The neighbour columns, wrapped by a compare: the integer
+                    // `%` this replaced (27 a particle) cost about an eighth
+                    // of a rebuild on the benchmark fall.
                     let wrapped = |i: usize, o: usize, cells: usize| {
                         let v = i + o;
                         if v >= cells { v - cells } else { v }

@@ -516,6 +516,15 @@ fn worker(
     // the separate passes, in the same order, so the bits are the same.
     let drift_ahead = matches!(goal, Goal::Run { .. });
     let mut pair_passes = 0usize;
+    // The pair pass's batch and law constants, made once a segment (the
+    // pass runs once a block, several times a step).
+    let law = lanes::LawConstants::new(
+        team.constants.dt_s,
+        &team.material,
+        &team.constants,
+        shared.tangent_ratio,
+    );
+    let mut batch = Batch::default();
     loop {
         if at == Start::Drift {
             let moved = kick_and_drift(shared, &mut own);
@@ -541,7 +550,7 @@ fn worker(
                 break;
             }
             let rows = block * shared.pair_block_rows..((block + 1) * shared.pair_block_rows).min(team.radius.len());
-            let (ratio, particle) = pair_pass(shared, rows);
+            let (ratio, particle) = pair_pass(shared, &law, &mut batch, rows);
             store_f64(&shared.block_worst[block][0], ratio);
             shared.block_worst[block][1].store(particle as u64, RELAXED);
         }
@@ -783,15 +792,13 @@ fn drift(team: &Team<'_>, i: usize, mut x: [f64; 3], v: [f64; 3], w: [f64; 3]) -
 /// contact law runs lane by lane (see [`lanes`]). Each pair's results are
 /// its own, and the batches are drained in pair order, so the largest
 /// overlap is found in the same order as one pair at a time.
-fn pair_pass(shared: &Shared<'_>, rows: Range<usize>) -> (f64, usize) {
+fn pair_pass(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, rows: Range<usize>) -> (f64, usize) {
     let team = &shared.team;
     let list = team.list;
     let kin = team.kinematics;
     let records = team.pairs;
     let material = team.material;
     let constants = team.constants;
-    let law = lanes::LawConstants::new(constants.dt_s, &material, &constants, shared.tangent_ratio);
-    let mut batch = Batch::default();
     let mut worst = (0.0f64, 0usize);
     for i in rows {
         let xi = kin.position(i);
@@ -852,11 +859,11 @@ fn pair_pass(shared: &Shared<'_>, rows: Range<usize>) -> (f64, usize) {
                 records.set_silent(pair);
             }
             if batch.len == lanes::LANES {
-                drain(shared, &law, &mut batch, &mut worst);
+                drain(shared, law, batch, &mut worst);
             }
         }
     }
-    drain(shared, &law, &mut batch, &mut worst);
+    drain(shared, law, batch, &mut worst);
     worst
 }
 
