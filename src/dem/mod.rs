@@ -245,15 +245,17 @@ fn kick(
         v[k] += half * f[k] * inverse_mass;
         w[k] += half * t[k] * inverse_inertia;
     }
-    if rolling > 0.0 {
-        let spin = dot(*w, *w).sqrt();
-        let slow = half * rolling * inverse_inertia;
-        *w = if spin <= slow {
-            [0.0; 3]
-        } else {
-            scale(*w, (spin - slow) / spin)
-        };
-    }
+    // Computed for every particle and selected, not branched on, so that a
+    // loop of kicks vectorises (see `team::particle_pass`); a particle with
+    // no rolling resistance keeps its spin exactly.
+    let spin = dot(*w, *w).sqrt();
+    let slow = half * rolling * inverse_inertia;
+    let rolled = if spin <= slow {
+        [0.0; 3]
+    } else {
+        scale(*w, (spin - slow) / spin)
+    };
+    *w = if rolling > 0.0 { rolled } else { *w };
 }
 
 #[inline]

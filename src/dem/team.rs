@@ -975,20 +975,57 @@ struct ParticleStats {
     moved_sq: f64,
 }
 
+/// Particles the particle pass takes at a time.
+const CHUNK: usize = 16;
+
+/// One chunk of particles, lane by lane (struct of arrays): what the
+/// per-particle part of the pass reads and gives.
+#[derive(Default)]
+struct Chunk {
+    radius: [f64; CHUNK],
+    mass: [f64; CHUNK],
+    inverse_mass: [f64; CHUNK],
+    inverse_inertia: [f64; CHUNK],
+    charge_per_field: [f64; CHUNK],
+    /// Local imposed field [V/m].
+    field: [f64; CHUNK],
+    /// Position, velocity, spin: at the step's start, then at its end.
+    position: [[f64; CHUNK]; 3],
+    velocity: [[f64; CHUNK]; 3],
+    omega: [[f64; CHUNK]; 3],
+    /// Force and torque: pairs and plate, then the field added.
+    force: [[f64; CHUNK]; 3],
+    torque: [[f64; CHUNK]; 3],
+    rolling: [f64; CHUNK],
+    /// Where the list was built, and whether the list knows the particle.
+    reference: [[f64; CHUNK]; 3],
+    has_reference: [bool; CHUNK],
+    kinetic: [f64; CHUNK],
+    speed_sq: [f64; CHUNK],
+    finite: [bool; CHUNK],
+    /// After the drift ahead: the next step's position, velocity and spin,
+    /// and the squared displacement since the list was built.
+    next_position: [[f64; CHUNK]; 3],
+    next_velocity: [[f64; CHUNK]; 3],
+    next_omega: [[f64; CHUNK]; 3],
+    moved_sq: [f64; CHUNK],
+}
+
 /// Per particle: gathers the pair forces (its rows as i, the transpose as
 /// j, each sorted by particle number), adds the plate and the field, and,
-/// when `kick_after`, gives the second half kick.
+/// when `kick_after`, gives the second half kick (and, when `drift_ahead`,
+/// the next step's first half kick and drift).
+///
+/// The particles go in chunks of [`CHUNK`]. The gather and the plate
+/// contact, irregular and branchy, are done one particle at a time; the
+/// field, the kicks, the energies and the drift are straight-line
+/// arithmetic, done lane by lane over the chunk's arrays so that they
+/// vectorise (one particle at a time, they were most of the pass in a
+/// dilute cloud). Each particle's operations, and the order of the sums
+/// over particles, are those of one particle at a time, so the bits are
+/// the same.
 fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool, drift_ahead: bool) -> ParticleStats {
     let team = &shared.team;
-    let list = team.list;
-    let kin = team.kinematics;
-    let records = team.pairs;
-    let material = team.material;
-    let constants = team.constants;
-    let field = team.field;
-    let dt = constants.dt_s;
-    let half = 0.5 * dt;
-    let mu_r = material.rolling_friction;
     let mut stats = ParticleStats {
         kinetic: 0.0,
         max_speed_sq: 0.0,
@@ -997,7 +1034,87 @@ fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool, drift
         bad: None,
         moved_sq: 0.0,
     };
-    for (k, i) in own.range.clone().enumerate() {
+    let mut chunk = Chunk::default();
+    let mut contacts = [0u32; CHUNK];
+    let mut wall_overlap_ratio = [0.0f64; CHUNK];
+    let range = own.range.clone();
+    let mut start = range.start;
+    while start < range.end {
+        let len = (range.end - start).min(CHUNK);
+        gather_and_plate(shared, own, start, len, &mut chunk, &mut contacts, &mut wall_overlap_ratio);
+        let lanes = Lanes {
+            dt: team.constants.dt_s,
+            side_x: team.constants.side_x_m,
+            side_z: team.constants.side_z_m,
+            image_force: team.field.image_force,
+        };
+        match (kick_after, drift_ahead) {
+            (true, true) => lanes.advance::<true, true>(&mut chunk),
+            (true, false) => lanes.advance::<true, false>(&mut chunk),
+            (false, _) => lanes.advance::<false, false>(&mut chunk),
+        }
+        let kin = team.kinematics;
+        for lane in 0..len {
+            let i = start + lane;
+            let k = i - range.start;
+            let c = &chunk;
+            own.force[k] = [c.force[0][lane], c.force[1][lane], c.force[2][lane]];
+            own.torque[k] = [c.torque[0][lane], c.torque[1][lane], c.torque[2][lane]];
+            own.rolling[k] = c.rolling[lane];
+            own.contacts[k] = contacts[lane];
+            let x = [c.position[0][lane], c.position[1][lane], c.position[2][lane]];
+            let v = [c.velocity[0][lane], c.velocity[1][lane], c.velocity[2][lane]];
+            let w = [c.omega[0][lane], c.omega[1][lane], c.omega[2][lane]];
+            if kick_after && !drift_ahead {
+                kin.set(i, 1, v);
+                kin.set(i, 2, w);
+            }
+            if stats.bad.is_none() && !c.finite[lane] {
+                stats.bad = Some(i);
+            }
+            stats.kinetic += c.kinetic[lane];
+            stats.max_speed_sq = stats.max_speed_sq.max(c.speed_sq[lane]);
+            stats.deposited += usize::from(contacts[lane] > 0);
+            if wall_overlap_ratio[lane] > stats.wall_worst.0 {
+                stats.wall_worst = (wall_overlap_ratio[lane], i);
+            }
+            if kick_after && drift_ahead {
+                own.full_step[k] = [x, v, w];
+                let next = |a: &[[f64; CHUNK]; 3]| [a[0][lane], a[1][lane], a[2][lane]];
+                kin.set(i, 0, next(&c.next_position));
+                kin.set(i, 1, next(&c.next_velocity));
+                kin.set(i, 2, next(&c.next_omega));
+                stats.moved_sq = stats.moved_sq.max(c.moved_sq[lane]);
+            }
+        }
+        start += len;
+    }
+    stats
+}
+
+/// The chunk's particles from `start`, one by one: their state, their pair
+/// forces gathered in pair order, and the plate (van der Waals and
+/// contact). Lanes past `len` keep stale values, computed on and ignored.
+#[allow(clippy::too_many_arguments)]
+fn gather_and_plate(
+    shared: &Shared<'_>,
+    own: &mut Own<'_>,
+    start: usize,
+    len: usize,
+    c: &mut Chunk,
+    contacts: &mut [u32; CHUNK],
+    wall_overlap_ratio: &mut [f64; CHUNK],
+) {
+    let team = &shared.team;
+    let list = team.list;
+    let kin = team.kinematics;
+    let records = team.pairs;
+    let material = team.material;
+    let constants = team.constants;
+    let mu_r = material.rolling_friction;
+    for lane in 0..len {
+        let i = start + lane;
+        let k = i - own.range.start;
         let r = team.radius[i];
         let mut total_f = [0.0; 3];
         let mut total_t = [0.0; 3];
@@ -1020,10 +1137,9 @@ fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool, drift
             total_count += u32::from(out.touching);
         }
         let x = kin.position(i);
-        let mut v = kin.velocity(i);
-        let mut w = kin.omega(i);
-        let height = x[1];
-        let gap = height - r;
+        let v = kin.velocity(i);
+        let w = kin.omega(i);
+        let gap = x[1] - r;
         // Van der Waals with the plate (sphere-plane limit of 2.7).
         if material.hamaker_j > 0.0 && gap < constants.vdw_cutoff_m {
             total_f[1] -= forces::vdw_sphere_plate(material.hamaker_j, r, gap.max(material.minimum_separation_m));
@@ -1041,7 +1157,7 @@ fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool, drift
                 normal,
                 overlap,
                 &mut own.wall_history[k],
-                dt,
+                constants.dt_s,
                 &material,
                 &constants,
                 shared.tangent_ratio,
@@ -1054,57 +1170,91 @@ fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool, drift
         } else {
             own.wall_history[k] = [0.0; 3];
         }
-        // Coulomb force and image force towards the plate (3.5), local field.
-        let e_local = local_field(&field, constants.side_x_m, constants.side_z_m, x[0], x[2]);
-        let charge = team.charge_per_field[i] * e_local;
-        total_f[1] -= charge * e_local;
-        if field.image_force {
-            total_f[1] -= forces::image_force(charge, height.max(0.5 * r));
+        c.field[lane] = local_field(&team.field, constants.side_x_m, constants.side_z_m, x[0], x[2]);
+        c.radius[lane] = r;
+        c.mass[lane] = team.mass[i];
+        c.inverse_mass[lane] = team.inverse_mass[i];
+        c.inverse_inertia[lane] = team.inverse_inertia[i];
+        c.charge_per_field[lane] = team.charge_per_field[i];
+        let reference = list.reference.get(i);
+        c.has_reference[lane] = reference.is_some();
+        let reference = reference.copied().unwrap_or([0.0; 3]);
+        for d in 0..3 {
+            c.position[d][lane] = x[d];
+            c.velocity[d][lane] = v[d];
+            c.omega[d][lane] = w[d];
+            c.force[d][lane] = total_f[d];
+            c.torque[d][lane] = total_t[d];
+            c.reference[d][lane] = reference[d];
         }
-        own.force[k] = total_f;
-        own.torque[k] = total_t;
-        own.rolling[k] = total_roll;
-        own.contacts[k] = total_count;
-        // Both half kicks of this force: the second of step n and, ahead,
-        // the first of step n + 1.
-        let half_kick = |v: &mut [f64; 3], w: &mut [f64; 3]| {
-            kick(
-                v,
-                w,
-                &total_f,
-                &total_t,
-                team.inverse_mass[i],
-                team.inverse_inertia[i],
-                total_roll,
-                half,
-            );
-        };
-        if kick_after {
-            half_kick(&mut v, &mut w);
-            if !drift_ahead {
-                kin.set(i, 1, v);
-                kin.set(i, 2, w);
+        c.rolling[lane] = total_roll;
+        contacts[lane] = total_count;
+        wall_overlap_ratio[lane] = overlap_ratio;
+    }
+}
+
+/// The constants of the lane-by-lane part of the particle pass.
+struct Lanes {
+    dt: f64,
+    side_x: f64,
+    side_z: f64,
+    image_force: bool,
+}
+
+impl Lanes {
+    /// Field force (Coulomb and image, 3.5), second half kick (`KICK`),
+    /// kinetic energy, and the next step's first half kick and drift
+    /// (`AHEAD`), for every lane: the operations of one particle at a time
+    /// (`kick`, `drift`), without branches.
+    #[inline(always)]
+    fn advance<const KICK: bool, const AHEAD: bool>(&self, c: &mut Chunk) {
+        let half = 0.5 * self.dt;
+        for lane in 0..CHUNK {
+            let e_local = c.field[lane];
+            let charge = c.charge_per_field[lane] * e_local;
+            let height = c.position[1][lane];
+            let mut force_y = c.force[1][lane] - charge * e_local;
+            let image = forces::image_force(charge, height.max(0.5 * c.radius[lane]));
+            force_y = if self.image_force { force_y - image } else { force_y };
+            c.force[1][lane] = force_y;
+            let f = [c.force[0][lane], force_y, c.force[2][lane]];
+            let t = [c.torque[0][lane], c.torque[1][lane], c.torque[2][lane]];
+            let mut v = [c.velocity[0][lane], c.velocity[1][lane], c.velocity[2][lane]];
+            let mut w = [c.omega[0][lane], c.omega[1][lane], c.omega[2][lane]];
+            let (inverse_mass, inverse_inertia) = (c.inverse_mass[lane], c.inverse_inertia[lane]);
+            let rolling = c.rolling[lane];
+            if KICK {
+                kick(&mut v, &mut w, &f, &t, inverse_mass, inverse_inertia, rolling, half);
+            }
+            let speed_sq = dot(v, v);
+            let kinetic = 0.5 * c.mass[lane] * speed_sq + 0.5 * dot(w, w) / inverse_inertia;
+            c.speed_sq[lane] = speed_sq;
+            c.kinetic[lane] = kinetic;
+            c.finite[lane] = kinetic.is_finite() && height.is_finite();
+            for d in 0..3 {
+                c.velocity[d][lane] = v[d];
+                c.omega[d][lane] = w[d];
+            }
+            if AHEAD {
+                kick(&mut v, &mut w, &f, &t, inverse_mass, inverse_inertia, rolling, half);
+                let x = [
+                    wrap(c.position[0][lane] + self.dt * v[0], self.side_x),
+                    height + self.dt * v[1],
+                    wrap(c.position[2][lane] + self.dt * v[2], self.side_z),
+                ];
+                let dx = periodic(x[0] - c.reference[0][lane], self.side_x);
+                let dy = x[1] - c.reference[1][lane];
+                let dz = periodic(x[2] - c.reference[2][lane], self.side_z);
+                let moved = dx * dx + dy * dy + dz * dz;
+                c.moved_sq[lane] = if c.has_reference[lane] { moved } else { 0.0 };
+                for d in 0..3 {
+                    c.next_position[d][lane] = x[d];
+                    c.next_velocity[d][lane] = v[d];
+                    c.next_omega[d][lane] = w[d];
+                }
             }
         }
-        let speed_sq = dot(v, v);
-        let kinetic = 0.5 * team.mass[i] * speed_sq + 0.5 * dot(w, w) / team.inverse_inertia[i];
-        if stats.bad.is_none() && !(kinetic.is_finite() && height.is_finite()) {
-            stats.bad = Some(i);
-        }
-        stats.kinetic += kinetic;
-        stats.max_speed_sq = stats.max_speed_sq.max(speed_sq);
-        stats.deposited += usize::from(total_count > 0);
-        if overlap_ratio > stats.wall_worst.0 {
-            stats.wall_worst = (overlap_ratio, i);
-        }
-        if kick_after && drift_ahead {
-            // Step n + 1: first half kick and drift, as `kick_and_drift`.
-            own.full_step[k] = [x, v, w];
-            half_kick(&mut v, &mut w);
-            stats.moved_sq = stats.moved_sq.max(drift(team, i, x, v, w));
-        }
     }
-    stats
 }
 
 #[cfg(test)]
