@@ -420,16 +420,27 @@ pub(super) struct Reporter<'a> {
     pub history: &'a mut Vec<HistorySample>,
 }
 
+/// Blocks of pair-pass rows per worker.
+const PAIR_BLOCKS: usize = 8;
+
+#[repr(align(128))]
+#[derive(Default)]
+struct PaddedCounter(AtomicUsize);
+
 struct Shared<'a> {
     team: Team<'a>,
     barrier: SpinBarrier,
     slots: Vec<Slot>,
-    /// Blocks of rows claimed in turn by whichever worker is free (the
-    /// pair pass's cost follows the contacts, which gather where the bed
-    /// is, so fixed ranges left one worker waiting): claims so far.
-    pair_claims: AtomicUsize,
-    /// Rows per block.
-    pair_block_rows: usize,
+    /// The pair pass's rows go in blocks, [`PAIR_BLOCKS`] per worker from
+    /// its own particles. A worker claims its own blocks first, then those
+    /// still left of the others (the pass's cost follows the contacts,
+    /// which gather where the bed is, so fixed rows left one worker
+    /// waiting; claiming any block in turn moved every pair's data between
+    /// the cores each step): each worker's next unclaimed block, reset by
+    /// its owner after the pass.
+    pair_next: Vec<PaddedCounter>,
+    /// The workers' particle ranges.
+    ranges: Vec<Range<usize>>,
     /// Each block's largest overlap ratio and its row slot, combined in
     /// block order so the result does not depend on who did which block.
     block_worst: Vec<[AtomicU64; 2]>,
@@ -449,15 +460,14 @@ pub(super) fn run_segment(
 ) -> (End, Clock) {
     let threads = team.threads.max(1);
     let tangent_ratio = (2.0 - team.material.poisson_ratio) / (2.0 * (1.0 - team.material.poisson_ratio));
-    let n = team.radius.len();
-    let pair_block_rows = n.div_ceil(8 * threads).max(1);
-    let blocks = n.div_ceil(pair_block_rows);
+    let blocks = PAIR_BLOCKS * threads;
+    let ranges: Vec<Range<usize>> = owns.iter().map(|own| own.range.clone()).collect();
     let shared = Shared {
         team,
         barrier: SpinBarrier::new(threads),
         slots: (0..threads).map(|_| Slot::default()).collect(),
-        pair_claims: AtomicUsize::new(0),
-        pair_block_rows,
+        pair_next: (0..threads).map(|_| PaddedCounter::default()).collect(),
+        ranges,
         block_worst: (0..blocks).map(|_| [AtomicU64::new(0), AtomicU64::new(0)]).collect(),
         cancelled: AtomicBool::new(false),
         tangent_ratio,
@@ -515,7 +525,6 @@ fn worker(
     // full-step state, kept in `own.full_step`. The operations are those of
     // the separate passes, in the same order, so the bits are the same.
     let drift_ahead = matches!(goal, Goal::Run { .. });
-    let mut pair_passes = 0usize;
     // The pair pass's batch and law constants, made once a segment (the
     // pass runs once a block, several times a step).
     let law = lanes::LawConstants::new(
@@ -538,23 +547,27 @@ fn worker(
         at = Start::Drift;
         let mut drifted = false;
 
-        // Pair forces of the worker's rows.
-        // Each pass takes exactly `blocks + threads` claims: every worker
-        // claims until it draws past the last block, once.
-        let blocks = shared.block_worst.len();
-        let base = pair_passes * (blocks + team.threads);
-        pair_passes += 1;
-        loop {
-            let block = shared.pair_claims.fetch_add(1, RELAXED) - base;
-            if block >= blocks {
-                break;
+        // Pair forces: the worker's own blocks of rows, then any left.
+        let workers = shared.ranges.len();
+        for owner in (0..workers).map(|k| (me + k) % workers) {
+            let range = &shared.ranges[owner];
+            let block_rows = range.len().div_ceil(PAIR_BLOCKS).max(1);
+            loop {
+                let block = shared.pair_next[owner].0.fetch_add(1, RELAXED);
+                if block >= PAIR_BLOCKS {
+                    break;
+                }
+                let first = (range.start + block * block_rows).min(range.end);
+                let rows = first..(first + block_rows).min(range.end);
+                let (ratio, particle) = pair_pass(shared, &law, &mut batch, rows);
+                let slot = &shared.block_worst[owner * PAIR_BLOCKS + block];
+                store_f64(&slot[0], ratio);
+                slot[1].store(particle as u64, RELAXED);
             }
-            let rows = block * shared.pair_block_rows..((block + 1) * shared.pair_block_rows).min(team.radius.len());
-            let (ratio, particle) = pair_pass(shared, &law, &mut batch, rows);
-            store_f64(&shared.block_worst[block][0], ratio);
-            shared.block_worst[block][1].store(particle as u64, RELAXED);
         }
         shared.barrier.wait();
+        // Nobody claims again before the next pass's barrier.
+        shared.pair_next[me].0.store(0, RELAXED);
         let (ratio, particle) = worst(
             shared
                 .block_worst
