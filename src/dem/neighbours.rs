@@ -56,6 +56,9 @@ pub struct NeighbourList {
     /// The partner's slot of each pair; a row is sorted by the partners'
     /// particle numbers.
     pub partners: Vec<u32>,
+    /// The row owner's slot of each pair (so that a loop over pairs needs
+    /// no loop over rows).
+    pub owners: Vec<u32>,
     /// The tangential displacement of each pair's contact (zero when apart).
     pub history: Vec<[f64; 3]>,
     /// Positions at the last build, by slot.
@@ -270,12 +273,17 @@ impl NeighbourList {
                 fill[b] += 1;
             }
         }
+        let mut owners = vec![0u32; partners.len()];
+        for (a, row) in offsets.windows(2).enumerate() {
+            owners[row[0]..row[1]].fill(a as u32);
+        }
         let reference = order.iter().map(|&i| positions[i as usize]).collect();
         *self = NeighbourList {
             order,
             rank,
             offsets,
             partners,
+            owners,
             history,
             reference,
             partner_offsets,
@@ -366,6 +374,7 @@ mod tests {
             let i = list.order[a];
             for pair in list.offsets[a]..list.offsets[a + 1] {
                 listed.push((i, list.order[list.partners[pair] as usize]));
+                assert_eq!(list.owners[pair] as usize, a, "each pair names its row");
             }
         }
         listed.sort_unstable();
@@ -384,6 +393,7 @@ mod tests {
         }
         assert!(expected.len() > 500, "a dense enough test: {} pairs", expected.len());
         assert_eq!(listed, expected);
+        assert_eq!(list.owners.len(), list.partners.len());
     }
 
     #[test]

@@ -813,10 +813,14 @@ fn pair_pass(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, 
     let material = team.material;
     let constants = team.constants;
     let mut worst = (0.0f64, 0usize);
-    for i in rows {
+    // One loop over the rows' pairs, not a loop over rows and one over
+    // each row's pairs: rows hold few pairs, and a short inner loop's exit
+    // was a mispredicted branch a row.
+    for pair in list.offsets[rows.start]..list.offsets[rows.end] {
+        let i = list.owners[pair] as usize;
         let xi = kin.position(i);
         let ri = team.radius[i];
-        for pair in list.offsets[i]..list.offsets[i + 1] {
+        {
             let j = list.partners[pair] as usize;
             let xj = kin.position(j);
             let rj = team.radius[j];
@@ -1054,7 +1058,15 @@ fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool, drift
     let mut start = range.start;
     while start < range.end {
         let len = (range.end - start).min(CHUNK);
-        gather_and_plate(shared, own, start, len, &mut chunk, &mut contacts, &mut wall_overlap_ratio);
+        gather_and_plate(
+            shared,
+            own,
+            start,
+            len,
+            &mut chunk,
+            &mut contacts,
+            &mut wall_overlap_ratio,
+        );
         let lanes = Lanes {
             dt: team.constants.dt_s,
             side_x: team.constants.side_x_m,
