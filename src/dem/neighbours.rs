@@ -69,9 +69,20 @@ pub struct NeighbourList {
     pub partner_offsets: Vec<usize>,
     /// Pair indices grouped by partner.
     pub by_partner: Vec<u32>,
+    /// What slot a gathers, in the order it sums them:
+    /// `gather[gather_offsets[a]..gather_offsets[a + 1]]` holds its row's
+    /// pairs, then its pairs as partner, each with [`AS_PARTNER`] set. One
+    /// list, so the gather is one loop with one exit to mispredict, not two.
+    pub gather_offsets: Vec<usize>,
+    /// Pair indices, [`AS_PARTNER`] marking those gathered as partner.
+    pub gather: Vec<u32>,
     /// Builds so far.
     pub builds: u64,
 }
+
+/// The bit of a [`NeighbourList::gather`] entry that marks a pair gathered
+/// by its partner (which takes the pair's force with the opposite sign).
+pub const AS_PARTNER: u32 = 1 << 31;
 
 /// The periodic box and pair range a list is built for.
 #[derive(Debug, Clone, Copy)]
@@ -273,6 +284,19 @@ impl NeighbourList {
                 fill[b] += 1;
             }
         }
+        assert!(partners.len() < AS_PARTNER as usize, "fewer than 2^31 pairs");
+        let mut gather_offsets = Vec::with_capacity(n + 1);
+        let mut gather = Vec::with_capacity(2 * partners.len());
+        gather_offsets.push(0);
+        for a in 0..n {
+            gather.extend((offsets[a]..offsets[a + 1]).map(|pair| pair as u32));
+            gather.extend(
+                by_partner[partner_offsets[a]..partner_offsets[a + 1]]
+                    .iter()
+                    .map(|&pair| pair | AS_PARTNER),
+            );
+            gather_offsets.push(gather.len());
+        }
         let mut owners = vec![0u32; partners.len()];
         for (a, row) in offsets.windows(2).enumerate() {
             owners[row[0]..row[1]].fill(a as u32);
@@ -288,6 +312,8 @@ impl NeighbourList {
             reference,
             partner_offsets,
             by_partner,
+            gather_offsets,
+            gather,
             builds: old.builds + 1,
         };
     }
@@ -394,6 +420,17 @@ mod tests {
         assert!(expected.len() > 500, "a dense enough test: {} pairs", expected.len());
         assert_eq!(listed, expected);
         assert_eq!(list.owners.len(), list.partners.len());
+        for a in 0..n {
+            let rows = (list.offsets[a]..list.offsets[a + 1]).map(|pair| pair as u32);
+            let as_partner = list.by_partner[list.partner_offsets[a]..list.partner_offsets[a + 1]]
+                .iter()
+                .map(|&pair| pair | AS_PARTNER);
+            let expected: Vec<u32> = rows.chain(as_partner).collect();
+            assert_eq!(
+                list.gather[list.gather_offsets[a]..list.gather_offsets[a + 1]],
+                expected[..]
+            );
+        }
     }
 
     #[test]

@@ -25,7 +25,7 @@ use std::ops::Range;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 
 use super::lanes;
-use super::neighbours::{NeighbourList, periodic, wrap};
+use super::neighbours::{AS_PARTNER, NeighbourList, periodic, wrap};
 use super::{
     Constants, DemError, FieldSpec, HistorySample, Material, Progress, RunStatus, add, cross, dot, forces, kick,
     local_field, scale, sub,
@@ -1146,17 +1146,13 @@ fn gather_and_plate(
         let mut total_roll = 0.0;
         let mut total_count = 0u32;
         // Pairs apart are summed too, as zeros (see `PairRecords::output`):
-        // skipping them was a mispredicted branch.
-        for pair in list.offsets[i]..list.offsets[i + 1] {
-            let out = records.output(pair);
-            add(&mut total_f, out.force_i);
-            add(&mut total_t, scale(out.twist, r));
-            total_roll += mu_r * r * out.normal_abs;
-            total_count += u32::from(out.touching);
-        }
-        for &pair in &list.by_partner[list.partner_offsets[i]..list.partner_offsets[i + 1]] {
-            let out = records.output(pair as usize);
-            sub(&mut total_f, out.force_i);
+        // skipping them was a mispredicted branch. A pair gathered as
+        // partner gives minus its force: adding the force times -1 is
+        // subtracting it, bit for bit (IEEE 754 defines a - b as a + (-b)).
+        for &entry in &list.gather[list.gather_offsets[i]..list.gather_offsets[i + 1]] {
+            let out = records.output((entry & !AS_PARTNER) as usize);
+            let sign = if entry & AS_PARTNER != 0 { -1.0 } else { 1.0 };
+            add(&mut total_f, scale(out.force_i, sign));
             add(&mut total_t, scale(out.twist, r));
             total_roll += mu_r * r * out.normal_abs;
             total_count += u32::from(out.touching);
