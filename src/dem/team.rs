@@ -996,14 +996,9 @@ struct ParticleStats {
 const CHUNK: usize = 16;
 
 /// One chunk of particles, lane by lane (struct of arrays): what the
-/// per-particle part of the pass reads and gives.
+/// per-particle part of the pass reads and gives, beside [`Props`].
 #[derive(Default)]
 struct Chunk {
-    radius: [f64; CHUNK],
-    mass: [f64; CHUNK],
-    inverse_mass: [f64; CHUNK],
-    inverse_inertia: [f64; CHUNK],
-    charge_per_field: [f64; CHUNK],
     /// Local imposed field [V/m].
     field: [f64; CHUNK],
     /// Position, velocity, spin: at the step's start, then at its end.
@@ -1014,9 +1009,6 @@ struct Chunk {
     force: [[f64; CHUNK]; 3],
     torque: [[f64; CHUNK]; 3],
     rolling: [f64; CHUNK],
-    /// Where the list was built, and whether the list knows the particle.
-    reference: [[f64; CHUNK]; 3],
-    has_reference: [bool; CHUNK],
     kinetic: [f64; CHUNK],
     speed_sq: [f64; CHUNK],
     finite: [bool; CHUNK],
@@ -1054,6 +1046,7 @@ fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool, drift
     let mut chunk = Chunk::default();
     let mut contacts = [0u32; CHUNK];
     let mut wall_overlap_ratio = [0.0f64; CHUNK];
+    let mut padded = PaddedProps::default();
     let range = own.range.clone();
     let mut start = range.start;
     while start < range.end {
@@ -1073,20 +1066,26 @@ fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool, drift
             side_z: team.constants.side_z_m,
             image_force: team.field.image_force,
         };
+        let props = Props::of(team, start, &mut padded);
         match (kick_after, drift_ahead) {
-            (true, true) => lanes.advance::<true, true>(&mut chunk),
-            (true, false) => lanes.advance::<true, false>(&mut chunk),
-            (false, _) => lanes.advance::<false, false>(&mut chunk),
+            (true, true) => lanes.advance::<true, true>(&mut chunk, &props),
+            (true, false) => lanes.advance::<true, false>(&mut chunk, &props),
+            (false, _) => lanes.advance::<false, false>(&mut chunk, &props),
         }
         let kin = team.kinematics;
+        let k0 = start - range.start;
+        let force = &mut own.force[k0..k0 + len];
+        let torque = &mut own.torque[k0..k0 + len];
+        let rolling = &mut own.rolling[k0..k0 + len];
+        let own_contacts = &mut own.contacts[k0..k0 + len];
+        let full_step = &mut own.full_step[k0..k0 + len];
         for lane in 0..len {
             let i = start + lane;
-            let k = i - range.start;
             let c = &chunk;
-            own.force[k] = [c.force[0][lane], c.force[1][lane], c.force[2][lane]];
-            own.torque[k] = [c.torque[0][lane], c.torque[1][lane], c.torque[2][lane]];
-            own.rolling[k] = c.rolling[lane];
-            own.contacts[k] = contacts[lane];
+            force[lane] = [c.force[0][lane], c.force[1][lane], c.force[2][lane]];
+            torque[lane] = [c.torque[0][lane], c.torque[1][lane], c.torque[2][lane]];
+            rolling[lane] = c.rolling[lane];
+            own_contacts[lane] = contacts[lane];
             let x = [c.position[0][lane], c.position[1][lane], c.position[2][lane]];
             let v = [c.velocity[0][lane], c.velocity[1][lane], c.velocity[2][lane]];
             let w = [c.omega[0][lane], c.omega[1][lane], c.omega[2][lane]];
@@ -1104,7 +1103,7 @@ fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool, drift
                 stats.wall_worst = (wall_overlap_ratio[lane], i);
             }
             if kick_after && drift_ahead {
-                own.full_step[k] = [x, v, w];
+                full_step[lane] = [x, v, w];
                 let next = |a: &[[f64; CHUNK]; 3]| [a[0][lane], a[1][lane], a[2][lane]];
                 kin.set(i, 0, next(&c.next_position));
                 kin.set(i, 1, next(&c.next_velocity));
@@ -1192,25 +1191,107 @@ fn gather_and_plate(
             own.wall_history[k] = [0.0; 3];
         }
         c.field[lane] = local_field(&team.field, constants.side_x_m, constants.side_z_m, x[0], x[2]);
-        c.radius[lane] = r;
-        c.mass[lane] = team.mass[i];
-        c.inverse_mass[lane] = team.inverse_mass[i];
-        c.inverse_inertia[lane] = team.inverse_inertia[i];
-        c.charge_per_field[lane] = team.charge_per_field[i];
-        let reference = list.reference.get(i);
-        c.has_reference[lane] = reference.is_some();
-        let reference = reference.copied().unwrap_or([0.0; 3]);
         for d in 0..3 {
             c.position[d][lane] = x[d];
             c.velocity[d][lane] = v[d];
             c.omega[d][lane] = w[d];
             c.force[d][lane] = total_f[d];
             c.torque[d][lane] = total_t[d];
-            c.reference[d][lane] = reference[d];
         }
         c.rolling[lane] = total_roll;
         contacts[lane] = total_count;
         wall_overlap_ratio[lane] = overlap_ratio;
+    }
+}
+
+/// The chunk's particles' fixed properties, read in place (a full chunk)
+/// or from a padded copy (the last, short one), in arrays of [`CHUNK`] so
+/// that the lane loop has a fixed count and vectorises.
+#[derive(Clone, Copy)]
+struct Props<'p> {
+    radius: &'p [f64; CHUNK],
+    mass: &'p [f64; CHUNK],
+    inverse_mass: &'p [f64; CHUNK],
+    inverse_inertia: &'p [f64; CHUNK],
+    charge_per_field: &'p [f64; CHUNK],
+    /// Where the list was built (zeros for particles it does not know, when
+    /// it is stale and will be rebuilt whatever the displacements).
+    reference: &'p [[f64; 3]; CHUNK],
+}
+
+/// A short chunk's properties, padded with zeros to [`CHUNK`].
+#[derive(Default)]
+struct PaddedProps {
+    radius: [f64; CHUNK],
+    mass: [f64; CHUNK],
+    inverse_mass: [f64; CHUNK],
+    inverse_inertia: [f64; CHUNK],
+    charge_per_field: [f64; CHUNK],
+    reference: [[f64; 3]; CHUNK],
+}
+
+impl<'p> Props<'p> {
+    /// The properties of slots `start..start + CHUNK`, in place if they all
+    /// exist, else copied into `padded`.
+    fn of(team: &'p Team<'_>, start: usize, padded: &'p mut PaddedProps) -> Props<'p> {
+        let span = start..start + CHUNK;
+        let whole = |values: &'p [f64]| -> Option<&'p [f64; CHUNK]> { values.get(span.clone())?.try_into().ok() };
+        let reference = team
+            .list
+            .reference
+            .get(span.clone())
+            .and_then(|r| <&[[f64; 3]; CHUNK]>::try_from(r).ok());
+        if let (
+            Some(radius),
+            Some(mass),
+            Some(inverse_mass),
+            Some(inverse_inertia),
+            Some(charge_per_field),
+            Some(reference),
+        ) = (
+            whole(team.radius),
+            whole(team.mass),
+            whole(team.inverse_mass),
+            whole(team.inverse_inertia),
+            whole(team.charge_per_field),
+            reference,
+        ) {
+            return Props {
+                radius,
+                mass,
+                inverse_mass,
+                inverse_inertia,
+                charge_per_field,
+                reference,
+            };
+        }
+        let copy = |to: &mut [f64; CHUNK], from: &[f64]| {
+            let from = from.get(start..).unwrap_or(&[]);
+            for (t, f) in to.iter_mut().zip(from) {
+                *t = *f;
+            }
+        };
+        *padded = PaddedProps::default();
+        copy(&mut padded.radius, team.radius);
+        copy(&mut padded.mass, team.mass);
+        copy(&mut padded.inverse_mass, team.inverse_mass);
+        copy(&mut padded.inverse_inertia, team.inverse_inertia);
+        copy(&mut padded.charge_per_field, team.charge_per_field);
+        for (t, f) in padded
+            .reference
+            .iter_mut()
+            .zip(team.list.reference.get(start..).unwrap_or(&[]))
+        {
+            *t = *f;
+        }
+        Props {
+            radius: &padded.radius,
+            mass: &padded.mass,
+            inverse_mass: &padded.inverse_mass,
+            inverse_inertia: &padded.inverse_inertia,
+            charge_per_field: &padded.charge_per_field,
+            reference: &padded.reference,
+        }
     }
 }
 
@@ -1228,27 +1309,35 @@ impl Lanes {
     /// (`AHEAD`), for every lane: the operations of one particle at a time
     /// (`kick`, `drift`), without branches.
     #[inline(always)]
-    fn advance<const KICK: bool, const AHEAD: bool>(&self, c: &mut Chunk) {
+    fn advance<const KICK: bool, const AHEAD: bool>(&self, c: &mut Chunk, p: &Props<'_>) {
         let half = 0.5 * self.dt;
+        let Props {
+            radius,
+            mass,
+            inverse_mass,
+            inverse_inertia,
+            charge_per_field,
+            reference,
+        } = *p;
         for lane in 0..CHUNK {
             let e_local = c.field[lane];
-            let charge = c.charge_per_field[lane] * e_local;
+            let charge = charge_per_field[lane] * e_local;
             let height = c.position[1][lane];
             let mut force_y = c.force[1][lane] - charge * e_local;
-            let image = forces::image_force(charge, height.max(0.5 * c.radius[lane]));
+            let image = forces::image_force(charge, height.max(0.5 * radius[lane]));
             force_y = if self.image_force { force_y - image } else { force_y };
             c.force[1][lane] = force_y;
             let f = [c.force[0][lane], force_y, c.force[2][lane]];
             let t = [c.torque[0][lane], c.torque[1][lane], c.torque[2][lane]];
             let mut v = [c.velocity[0][lane], c.velocity[1][lane], c.velocity[2][lane]];
             let mut w = [c.omega[0][lane], c.omega[1][lane], c.omega[2][lane]];
-            let (inverse_mass, inverse_inertia) = (c.inverse_mass[lane], c.inverse_inertia[lane]);
+            let (inverse_mass, inverse_inertia) = (inverse_mass[lane], inverse_inertia[lane]);
             let rolling = c.rolling[lane];
             if KICK {
                 kick(&mut v, &mut w, &f, &t, inverse_mass, inverse_inertia, rolling, half);
             }
             let speed_sq = dot(v, v);
-            let kinetic = 0.5 * c.mass[lane] * speed_sq + 0.5 * dot(w, w) / inverse_inertia;
+            let kinetic = 0.5 * mass[lane] * speed_sq + 0.5 * dot(w, w) / inverse_inertia;
             c.speed_sq[lane] = speed_sq;
             c.kinetic[lane] = kinetic;
             c.finite[lane] = kinetic.is_finite() && height.is_finite();
@@ -1263,11 +1352,11 @@ impl Lanes {
                     height + self.dt * v[1],
                     wrap(c.position[2][lane] + self.dt * v[2], self.side_z),
                 ];
-                let dx = periodic(x[0] - c.reference[0][lane], self.side_x);
-                let dy = x[1] - c.reference[1][lane];
-                let dz = periodic(x[2] - c.reference[2][lane], self.side_z);
-                let moved = dx * dx + dy * dy + dz * dz;
-                c.moved_sq[lane] = if c.has_reference[lane] { moved } else { 0.0 };
+                let r = reference[lane];
+                let dx = periodic(x[0] - r[0], self.side_x);
+                let dy = x[1] - r[1];
+                let dz = periodic(x[2] - r[2], self.side_z);
+                c.moved_sq[lane] = dx * dx + dy * dy + dz * dz;
                 for d in 0..3 {
                     c.next_position[d][lane] = x[d];
                     c.next_velocity[d][lane] = v[d];
