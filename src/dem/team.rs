@@ -154,11 +154,15 @@ impl PairRecords {
         }
     }
 
-    /// Marks the pair as exerting no force (its other words are left stale
-    /// and must not be read: see [`PairRecords::output`]).
+    /// Marks the pair as exerting no force: every word zero, so that the
+    /// gather reads it as it reads any pair, without a branch or a select.
+    /// The line is written anyway (its flags), so the other seven words
+    /// cost seven stores and save the gather a select on each word, twice.
     #[inline]
     fn set_silent(&self, pair: usize) {
-        self.output[pair].0[7].store(0, RELAXED);
+        for word in &self.output[pair].0 {
+            word.store(0, RELAXED);
+        }
     }
 
     #[inline]
@@ -179,19 +183,16 @@ impl PairRecords {
         line[7].store(u64::from(out.active) | (u64::from(out.touching) << 1), RELAXED);
     }
 
-    /// The pair's output; a silent pair's reads as zeros. Zeros are
-    /// selected rather than the pair skipped (a mispredicted branch in a
-    /// packing), and adding them changes no sum: the sums start at +0 and
-    /// so can never be -0, the one value that adding +0 would change.
+    /// The pair's output; a silent pair's is zeros. The gather adds them
+    /// rather than skipping the pair (a mispredicted branch in a packing),
+    /// and adding them changes no sum: the sums start at +0 and so can
+    /// never be -0, the one value that adding +0 would change.
     #[inline]
     fn output(&self, pair: usize) -> PairOutput {
         let line = &self.output[pair].0;
         let flags = line[7].load(RELAXED);
         let active = flags & 1 != 0;
-        let word = |k: usize| {
-            let value = f64::from_bits(line[k].load(RELAXED));
-            if active { value } else { 0.0 }
-        };
+        let word = |k: usize| f64::from_bits(line[k].load(RELAXED));
         PairOutput {
             force_i: [word(0), word(1), word(2)],
             twist: [word(3), word(4), word(5)],
