@@ -821,64 +821,62 @@ fn pair_pass(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, 
         let i = list.owners[pair] as usize;
         let xi = kin.position(i);
         let ri = team.radius[i];
-        {
-            let j = list.partners[pair] as usize;
-            let xj = kin.position(j);
-            let rj = team.radius[j];
-            let d = [
-                periodic(xj[0] - xi[0], constants.side_x_m),
-                xj[1] - xi[1],
-                periodic(xj[2] - xi[2], constants.side_z_m),
-            ];
-            let distance_sq = dot(d, d);
-            let reach = ri + rj + constants.vdw_cutoff_m;
-            let apart = distance_sq >= reach * reach;
-            let within_reach = !apart;
-            let distance = distance_sq.sqrt();
-            let gap = distance - ri - rj;
-            let touching = within_reach && gap < 0.0;
-            // Branch-free on purpose: whether a pair is apart, within van
-            // der Waals reach or touching is a coin toss in a packing, and
-            // mispredicted branches were the pair pass's largest cost. Every
-            // pair is written as if it were not touching (its history kept
-            // only if it is); a touching one is also queued, and written in
-            // full when its batch is drained.
-            batch.pending[batch.len] = Pending {
+        let j = list.partners[pair] as usize;
+        let xj = kin.position(j);
+        let rj = team.radius[j];
+        let d = [
+            periodic(xj[0] - xi[0], constants.side_x_m),
+            xj[1] - xi[1],
+            periodic(xj[2] - xi[2], constants.side_z_m),
+        ];
+        let distance_sq = dot(d, d);
+        let reach = ri + rj + constants.vdw_cutoff_m;
+        let apart = distance_sq >= reach * reach;
+        let within_reach = !apart;
+        let distance = distance_sq.sqrt();
+        let gap = distance - ri - rj;
+        let touching = within_reach && gap < 0.0;
+        // Branch-free on purpose: whether a pair is apart, within van
+        // der Waals reach or touching is a coin toss in a packing, and
+        // mispredicted branches were the pair pass's largest cost. Every
+        // pair is written as if it were not touching (its history kept
+        // only if it is); a touching one is also queued, and written in
+        // full when its batch is drained.
+        batch.pending[batch.len] = Pending {
+            pair,
+            i,
+            j,
+            d,
+            distance,
+            gap,
+        };
+        batch.len += usize::from(touching);
+        let history = records.history(pair);
+        records.set_history(pair, history.map(|h| if touching { h } else { 0.0 }));
+        if material.hamaker_j > 0.0 {
+            let mut force_on_i = [0.0; 3];
+            if within_reach && !touching && gap < constants.vdw_cutoff_m {
+                let normal = scale(d, 1.0 / distance);
+                let attraction =
+                    forces::vdw_spheres(material.hamaker_j, ri, rj, gap.max(material.minimum_separation_m));
+                force_on_i = scale(normal, attraction);
+            }
+            records.set_output(
                 pair,
-                i,
-                j,
-                d,
-                distance,
-                gap,
-            };
-            batch.len += usize::from(touching);
-            let history = records.history(pair);
-            records.set_history(pair, history.map(|h| if touching { h } else { 0.0 }));
-            if material.hamaker_j > 0.0 {
-                let mut force_on_i = [0.0; 3];
-                if within_reach && !touching && gap < constants.vdw_cutoff_m {
-                    let normal = scale(d, 1.0 / distance);
-                    let attraction =
-                        forces::vdw_spheres(material.hamaker_j, ri, rj, gap.max(material.minimum_separation_m));
-                    force_on_i = scale(normal, attraction);
-                }
-                records.set_output(
-                    pair,
-                    &PairOutput {
-                        force_i: force_on_i,
-                        twist: [0.0; 3],
-                        normal_abs: 0.0,
-                        active: within_reach,
-                        touching: false,
-                    },
-                );
-            } else {
-                // Without cohesion a pair not touching exerts nothing.
-                records.set_silent(pair);
-            }
-            if batch.len == lanes::LANES {
-                drain(shared, law, batch, &mut worst);
-            }
+                &PairOutput {
+                    force_i: force_on_i,
+                    twist: [0.0; 3],
+                    normal_abs: 0.0,
+                    active: within_reach,
+                    touching: false,
+                },
+            );
+        } else {
+            // Without cohesion a pair not touching exerts nothing.
+            records.set_silent(pair);
+        }
+        if batch.len == lanes::LANES {
+            drain(shared, law, batch, &mut worst);
         }
     }
     drain(shared, law, batch, &mut worst);
