@@ -779,22 +779,37 @@ fn kick_and_drift(shared: &Shared<'_>, own: &mut Own<'_>) -> f64 {
 /// and stores position, velocity and spin; returns its squared displacement
 /// since the list was built (zero for a particle the list does not know).
 #[inline]
-fn drift(team: &Team<'_>, i: usize, mut x: [f64; 3], v: [f64; 3], w: [f64; 3]) -> f64 {
-    let dt = team.constants.dt_s;
+fn drift(team: &Team<'_>, i: usize, x: [f64; 3], v: [f64; 3], w: [f64; 3]) -> f64 {
     let (sx, sz) = (team.constants.side_x_m, team.constants.side_z_m);
-    x[0] = wrap(x[0] + dt * v[0], sx);
-    x[1] += dt * v[1];
-    x[2] = wrap(x[2] + dt * v[2], sz);
+    let x = drifted(x, v, team.constants.dt_s, sx, sz);
     let kin = team.kinematics;
     kin.set(i, 0, x);
     kin.set(i, 1, v);
     kin.set(i, 2, w);
-    team.list.reference.get(i).map_or(0.0, |r| {
-        let dx = periodic(x[0] - r[0], sx);
-        let dy = x[1] - r[1];
-        let dz = periodic(x[2] - r[2], sz);
-        dx * dx + dy * dy + dz * dz
-    })
+    team.list
+        .reference
+        .get(i)
+        .map_or(0.0, |&r| displacement_sq(x, r, sx, sz))
+}
+
+/// `x` moved over `dt` at velocity `v`, wrapped back into the periodic box
+/// (the drift of velocity Verlet; one particle or one lane of a chunk).
+#[inline(always)]
+fn drifted(x: [f64; 3], v: [f64; 3], dt: f64, side_x: f64, side_z: f64) -> [f64; 3] {
+    [
+        wrap(x[0] + dt * v[0], side_x),
+        x[1] + dt * v[1],
+        wrap(x[2] + dt * v[2], side_z),
+    ]
+}
+
+/// The squared periodic distance from where the list was built to `x`.
+#[inline(always)]
+fn displacement_sq(x: [f64; 3], reference: [f64; 3], side_x: f64, side_z: f64) -> f64 {
+    let dx = periodic(x[0] - reference[0], side_x);
+    let dy = x[1] - reference[1];
+    let dz = periodic(x[2] - reference[2], side_z);
+    dx * dx + dy * dy + dz * dz
 }
 
 /// Every listed pair's forces at the current positions (with the
@@ -1046,6 +1061,12 @@ fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool, drift
     let mut contacts = [0u32; CHUNK];
     let mut wall_overlap_ratio = [0.0f64; CHUNK];
     let mut padded = PaddedProps::default();
+    let lanes = Lanes {
+        dt: team.constants.dt_s,
+        side_x: team.constants.side_x_m,
+        side_z: team.constants.side_z_m,
+        image_force: team.field.image_force,
+    };
     let range = own.range.clone();
     let mut start = range.start;
     while start < range.end {
@@ -1059,12 +1080,6 @@ fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool, drift
             &mut contacts,
             &mut wall_overlap_ratio,
         );
-        let lanes = Lanes {
-            dt: team.constants.dt_s,
-            side_x: team.constants.side_x_m,
-            side_z: team.constants.side_z_m,
-            image_force: team.field.image_force,
-        };
         let props = Props::of(team, start, &mut padded);
         match (kick_after, drift_ahead) {
             (true, true) => lanes.advance::<true, true>(&mut chunk, &props),
@@ -1346,16 +1361,9 @@ impl Lanes {
             }
             if AHEAD {
                 kick(&mut v, &mut w, &f, &t, inverse_mass, inverse_inertia, rolling, half);
-                let x = [
-                    wrap(c.position[0][lane] + self.dt * v[0], self.side_x),
-                    height + self.dt * v[1],
-                    wrap(c.position[2][lane] + self.dt * v[2], self.side_z),
-                ];
-                let r = reference[lane];
-                let dx = periodic(x[0] - r[0], self.side_x);
-                let dy = x[1] - r[1];
-                let dz = periodic(x[2] - r[2], self.side_z);
-                c.moved_sq[lane] = dx * dx + dy * dy + dz * dz;
+                let position = [c.position[0][lane], height, c.position[2][lane]];
+                let x = drifted(position, v, self.dt, self.side_x, self.side_z);
+                c.moved_sq[lane] = displacement_sq(x, reference[lane], self.side_x, self.side_z);
                 for d in 0..3 {
                     c.next_position[d][lane] = x[d];
                     c.next_velocity[d][lane] = v[d];
