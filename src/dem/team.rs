@@ -112,7 +112,17 @@ impl Kinematics {
 #[derive(Default)]
 struct OutputLine([AtomicU64; 8]);
 
+/// The touching flag in a line's flags word.
+const TOUCHING_FLAG: u64 = 2;
+
 /// Each listed pair's contact history and what it contributes.
+///
+/// A pair's history counts only while it touches: the history a touching
+/// pair starts a step from is the stored one if the pair touched at the
+/// last step (its line's flags say so), else zero. So the pair pass writes
+/// no history for a pair apart (most listed pairs, in a dilute cloud or a
+/// packing), and the stored history is cleared only when the segment hands
+/// it back.
 pub(super) struct PairRecords {
     history: Vec<[AtomicU64; 3]>,
     output: Vec<OutputLine>,
@@ -130,21 +140,40 @@ struct PairOutput {
 }
 
 impl PairRecords {
+    /// Records whose histories are `history`, each to be used as it is:
+    /// the lines say touching. (The pair pass writes every line before
+    /// the gather reads any.)
     pub(super) fn new(history: &[[f64; 3]]) -> PairRecords {
+        let line = || {
+            let line = OutputLine::default();
+            line.0[7].store(TOUCHING_FLAG, RELAXED);
+            line
+        };
         PairRecords {
             history: history.iter().map(|h| h.map(|v| AtomicU64::new(v.to_bits()))).collect(),
-            output: (0..history.len()).map(|_| OutputLine::default()).collect(),
+            output: (0..history.len()).map(|_| line()).collect(),
         }
     }
 
+    /// The history a touching pair starts this step from.
     #[inline]
-    fn history(&self, pair: usize) -> [f64; 3] {
+    fn history(&self, pair: usize, touched_before: bool) -> [f64; 3] {
         let h = &self.history[pair];
-        [
-            f64::from_bits(h[0].load(RELAXED)),
-            f64::from_bits(h[1].load(RELAXED)),
-            f64::from_bits(h[2].load(RELAXED)),
-        ]
+        let word = |k: usize| {
+            if touched_before {
+                f64::from_bits(h[k].load(RELAXED))
+            } else {
+                0.0
+            }
+        };
+        [word(0), word(1), word(2)]
+    }
+
+    /// Whether the pair touched at the last step (read before its line is
+    /// written this step).
+    #[inline]
+    fn touched_before(&self, pair: usize) -> bool {
+        self.output[pair].0[7].load(RELAXED) & TOUCHING_FLAG != 0
     }
 
     #[inline]
@@ -180,7 +209,10 @@ impl PairRecords {
         for (word, v) in line.iter().zip(values) {
             word.store(v.to_bits(), RELAXED);
         }
-        line[7].store(u64::from(out.active) | (u64::from(out.touching) << 1), RELAXED);
+        line[7].store(
+            u64::from(out.active) | if out.touching { TOUCHING_FLAG } else { 0 },
+            RELAXED,
+        );
     }
 
     /// The pair's output; a silent pair's is zeros. The gather adds them
@@ -198,14 +230,14 @@ impl PairRecords {
             twist: [word(3), word(4), word(5)],
             normal_abs: word(6),
             active,
-            touching: flags & 2 != 0,
+            touching: flags & TOUCHING_FLAG != 0,
         }
     }
 
-    /// Copies the histories back.
+    /// Copies the histories back, zero for the pairs apart.
     pub(super) fn store_history_into(&self, history: &mut [[f64; 3]]) {
         for (pair, h) in history.iter_mut().enumerate() {
-            *h = self.history(pair);
+            *h = self.history(pair, self.touched_before(pair));
         }
     }
 }
@@ -854,9 +886,10 @@ fn pair_pass(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, 
         // Branch-free on purpose: whether a pair is apart, within van
         // der Waals reach or touching is a coin toss in a packing, and
         // mispredicted branches were the pair pass's largest cost. Every
-        // pair is written as if it were not touching (its history kept
-        // only if it is); a touching one is also queued, and written in
-        // full when its batch is drained.
+        // pair is written as if it were not touching (its history left
+        // alone, see `PairRecords`); a touching one is also queued, with
+        // whether it touched before, and written in full when its batch
+        // is drained.
         batch.pending[batch.len] = Pending {
             pair,
             i,
@@ -864,10 +897,9 @@ fn pair_pass(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, 
             d,
             distance,
             gap,
+            touched_before: records.touched_before(pair),
         };
         batch.len += usize::from(touching);
-        let history = records.history(pair);
-        records.set_history(pair, history.map(|h| if touching { h } else { 0.0 }));
         if material.hamaker_j > 0.0 {
             let mut force_on_i = [0.0; 3];
             if within_reach && !touching && gap < constants.vdw_cutoff_m {
@@ -909,6 +941,8 @@ struct Pending {
     distance: f64,
     /// Surface gap, negative [m].
     gap: f64,
+    /// Whether it touched at the last step (so its history counts).
+    touched_before: bool,
 }
 
 #[derive(Default)]
@@ -936,7 +970,7 @@ fn drain(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, wors
         let normal = scale(p.d, 1.0 / p.distance);
         let (vi, vj) = (kin.velocity(p.i), kin.velocity(p.j));
         let (wi, wj) = (kin.omega(p.i), kin.omega(p.j));
-        let history = records.history(p.pair);
+        let history = records.history(p.pair, p.touched_before);
         let input = &mut batch.input;
         for k in 0..3 {
             input.normal[k][lane] = normal[k];
