@@ -245,7 +245,14 @@ impl PairRecords {
 /// The workers' particle ranges, contiguous and balanced by an estimate of
 /// the particle pass's cost: a pair gathered from the particle's own row is
 /// read in sequence, one gathered as partner is a scattered read that
-/// costs about four times as much (measured on the benchmark bed).
+/// costs about four times as much (measured on the benchmark bed), and the
+/// rest of a particle's work (its state, the field, both kicks, the drift
+/// and the stores) about 24 times as much. With 8 there, the worker with
+/// the bed waited at the particle barrier for the one with the cloud: on
+/// the benchmark scene at N = 3500 (2 threads, seven interleaved runs
+/// each) 24 gave medians of 2.61e7 against 2.37e7 particle-steps/s in the
+/// fall and 9.3e6 against 8.4e6 on the bed. The split decides the order of
+/// the kinetic energy's sum, so it is fixed, never timed.
 pub(super) fn particle_ranges(list: &NeighbourList, n: usize, threads: usize) -> Vec<Range<usize>> {
     let cost = |i: usize| -> usize {
         let rows = list
@@ -258,7 +265,7 @@ pub(super) fn particle_ranges(list: &NeighbourList, n: usize, threads: usize) ->
             .get(i + 1)
             .zip(list.partner_offsets.get(i))
             .map_or(0, |(b, a)| b - a);
-        8 + rows + 4 * partners
+        24 + rows + 4 * partners
     };
     let total: usize = (0..n).map(cost).sum();
     let mut ranges = Vec::with_capacity(threads);
