@@ -561,7 +561,6 @@ impl Simulation {
                 let (mut force, mut torque) = (&mut slotted.force[..], &mut slotted.torque[..]);
                 let (mut rolling, mut contacts) = (&mut slotted.rolling[..], &mut slotted.contacts[..]);
                 let mut wall_history = &mut slotted.wall_history[..];
-                let mut full_step = &mut slotted.full_step[..];
                 for range in team::particle_ranges(&self.neighbours, n, threads) {
                     let len = range.len();
                     let (f, f_rest) = force.split_at_mut(len);
@@ -569,7 +568,6 @@ impl Simulation {
                     let (r, r_rest) = rolling.split_at_mut(len);
                     let (c, c_rest) = contacts.split_at_mut(len);
                     let (w, w_rest) = wall_history.split_at_mut(len);
-                    let (s, s_rest) = full_step.split_at_mut(len);
                     owns.push(team::Own {
                         range,
                         force: f,
@@ -577,10 +575,8 @@ impl Simulation {
                         rolling: r,
                         contacts: c,
                         wall_history: w,
-                        full_step: s,
                     });
                     (force, torque, rolling, contacts, wall_history) = (f_rest, t_rest, r_rest, c_rest, w_rest);
-                    full_step = s_rest;
                 }
             }
             let shared = team::Team {
@@ -846,8 +842,6 @@ struct Slotted {
     rolling: Vec<f64>,
     contacts: Vec<u32>,
     wall_history: Vec<[f64; 3]>,
-    /// Scratch for the team's full-step state (see `team::worker`).
-    full_step: Vec<[[f64; 3]; 3]>,
 }
 
 impl Slotted {
@@ -866,7 +860,6 @@ impl Slotted {
             rolling: pick(order, &p.rolling),
             contacts: pick(order, &p.contacts),
             wall_history: pick(order, &p.wall_history),
-            full_step: vec![[[0.0; 3]; 3]; order.len()],
         }
     }
 

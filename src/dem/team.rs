@@ -447,10 +447,6 @@ pub(super) struct Own<'a> {
     pub rolling: &'a mut [f64],
     pub contacts: &'a mut [u32],
     pub wall_history: &'a mut [[f64; 3]],
-    /// Position, velocity and spin at the last full step, kept while the
-    /// shared kinematics already hold the next step's drift (see
-    /// [`worker`]).
-    pub full_step: &'a mut [[[f64; 3]; 3]],
 }
 
 /// The thread 0 side effects: progress reports and the history.
@@ -544,11 +540,52 @@ pub(super) fn run_segment(
     })
 }
 
-#[allow(clippy::too_many_arguments)]
+/// One worker's segment. Its particles' forces, torques, rolling sums and
+/// contact counts live in its chunks' states during the segment (see
+/// [`ChunkState`]) and go back to `own` at the end.
 fn worker(
     shared: &Shared<'_>,
     me: usize,
     mut own: Own<'_>,
+    start: Start,
+    goal: Goal,
+    clock: Clock,
+    reporter: Option<Reporter<'_>>,
+) -> (End, Clock) {
+    let mut states = vec![ChunkState::default(); own.range.len().div_ceil(CHUNK)];
+    let mut passed = false;
+    let result = steps(
+        shared,
+        me,
+        &mut own,
+        &mut states,
+        &mut passed,
+        start,
+        goal,
+        clock,
+        reporter,
+    );
+    if passed {
+        for k in 0..own.range.len() {
+            let (state, lane) = (&states[k / CHUNK], k % CHUNK);
+            own.force[k] = [state.force[0][lane], state.force[1][lane], state.force[2][lane]];
+            own.torque[k] = [state.torque[0][lane], state.torque[1][lane], state.torque[2][lane]];
+            own.rolling[k] = state.rolling[lane];
+            own.contacts[k] = state.contacts[lane];
+        }
+    }
+    result
+}
+
+/// The steps of [`worker`]; `passed` is set once a particle pass has
+/// filled the chunks' states.
+#[allow(clippy::too_many_arguments)]
+fn steps(
+    shared: &Shared<'_>,
+    me: usize,
+    own: &mut Own<'_>,
+    states: &mut [ChunkState],
+    passed: &mut bool,
     start: Start,
     goal: Goal,
     mut clock: Clock,
@@ -576,7 +613,7 @@ fn worker(
     let mut batch = Batch::default();
     loop {
         if at == Start::Drift {
-            let moved = kick_and_drift(shared, &mut own);
+            let moved = kick_and_drift(shared, own);
             store_f64(&shared.slots[me].moved_sq, moved);
             shared.barrier.wait();
             let moved = shared.slots.iter().map(|s| load_f64(&s.moved_sq)).fold(0.0, f64::max);
@@ -621,7 +658,8 @@ fn worker(
 
         // Gather, plate, field, second half kick.
         let kick_after = !matches!(goal, Goal::Initial);
-        let stats = particle_pass(shared, &mut own, kick_after, drift_ahead);
+        let stats = particle_pass(shared, own, states, kick_after, drift_ahead);
+        *passed = true;
         let slot = &shared.slots[me];
         store_f64(&slot.kinetic, stats.kinetic);
         store_f64(&slot.max_speed_sq, stats.max_speed_sq);
@@ -638,7 +676,7 @@ fn worker(
         macro_rules! finish {
             ($end:expr) => {{
                 if drifted {
-                    restore_full_step(shared, &own);
+                    restore_full_step(shared, own, states);
                 }
                 return ($end, clock);
             }};
@@ -751,14 +789,16 @@ fn worker(
     }
 }
 
-/// Puts the worker's particles back to their full-step state.
-fn restore_full_step(shared: &Shared<'_>, own: &Own<'_>) {
+/// Puts the worker's particles back to their full-step state, which the
+/// last particle pass left in the chunks' states.
+fn restore_full_step(shared: &Shared<'_>, own: &Own<'_>, states: &[ChunkState]) {
     let kin = shared.team.kinematics;
     for (k, i) in own.range.clone().enumerate() {
-        let [x, v, w] = own.full_step[k];
-        kin.set(i, 0, x);
-        kin.set(i, 1, v);
-        kin.set(i, 2, w);
+        let (state, lane) = (&states[k / CHUNK], k % CHUNK);
+        let of = |a: &[[f64; CHUNK]; 3]| [a[0][lane], a[1][lane], a[2][lane]];
+        kin.set(i, 0, of(&state.position));
+        kin.set(i, 1, of(&state.velocity));
+        kin.set(i, 2, of(&state.omega));
     }
 }
 
@@ -1050,12 +1090,14 @@ struct ParticleStats {
 /// Particles the particle pass takes at a time.
 const CHUNK: usize = 16;
 
-/// One chunk of particles, lane by lane (struct of arrays): what the
-/// per-particle part of the pass reads and gives, beside [`Props`].
-#[derive(Default)]
-struct Chunk {
-    /// Local imposed field [V/m].
-    field: [f64; CHUNK],
+/// One chunk of particles' state after a particle pass, lane by lane
+/// (struct of arrays), kept from one pass to the next: the pass leaves it
+/// here instead of copying it out a particle at a time (those copies were
+/// a third of the pass in a dilute cloud). It is the full-step state while
+/// the shared kinematics hold the next step's drift (see [`steps`]), and
+/// the forces the segment hands back.
+#[derive(Clone, Default)]
+struct ChunkState {
     /// Position, velocity, spin: at the step's start, then at its end.
     position: [[f64; CHUNK]; 3],
     velocity: [[f64; CHUNK]; 3],
@@ -1064,6 +1106,18 @@ struct Chunk {
     force: [[f64; CHUNK]; 3],
     torque: [[f64; CHUNK]; 3],
     rolling: [f64; CHUNK],
+    /// Touching pairs and plate.
+    contacts: [u32; CHUNK],
+}
+
+/// One chunk's scratch, lane by lane: what the per-particle part of the
+/// pass gives beside [`ChunkState`] and [`Props`].
+#[derive(Default)]
+struct Chunk {
+    /// Local imposed field [V/m].
+    field: [f64; CHUNK],
+    /// Plate overlap over radius.
+    wall_overlap_ratio: [f64; CHUNK],
     kinetic: [f64; CHUNK],
     speed_sq: [f64; CHUNK],
     finite: [bool; CHUNK],
@@ -1088,7 +1142,13 @@ struct Chunk {
 /// dilute cloud). Each particle's operations, and the order of the sums
 /// over particles, are those of one particle at a time, so the bits are
 /// the same.
-fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool, drift_ahead: bool) -> ParticleStats {
+fn particle_pass(
+    shared: &Shared<'_>,
+    own: &mut Own<'_>,
+    states: &mut [ChunkState],
+    kick_after: bool,
+    drift_ahead: bool,
+) -> ParticleStats {
     let team = &shared.team;
     let mut stats = ParticleStats {
         kinetic: 0.0,
@@ -1099,8 +1159,6 @@ fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool, drift
         moved_sq: 0.0,
     };
     let mut chunk = Chunk::default();
-    let mut contacts = [0u32; CHUNK];
-    let mut wall_overlap_ratio = [0.0f64; CHUNK];
     let mut padded = PaddedProps::default();
     let lanes = Lanes {
         dt: team.constants.dt_s,
@@ -1110,55 +1168,34 @@ fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool, drift
     };
     let range = own.range.clone();
     let mut start = range.start;
-    while start < range.end {
+    for state in states.iter_mut() {
         let len = (range.end - start).min(CHUNK);
-        gather_and_plate(
-            shared,
-            own,
-            start,
-            len,
-            &mut chunk,
-            &mut contacts,
-            &mut wall_overlap_ratio,
-        );
+        gather_and_plate(shared, own, start, len, &mut chunk, state);
         let props = Props::of(team, start, &mut padded);
         match (kick_after, drift_ahead) {
-            (true, true) => lanes.advance::<true, true>(&mut chunk, &props),
-            (true, false) => lanes.advance::<true, false>(&mut chunk, &props),
-            (false, _) => lanes.advance::<false, false>(&mut chunk, &props),
+            (true, true) => lanes.advance::<true, true>(&mut chunk, state, &props),
+            (true, false) => lanes.advance::<true, false>(&mut chunk, state, &props),
+            (false, _) => lanes.advance::<false, false>(&mut chunk, state, &props),
         }
         let kin = team.kinematics;
-        let k0 = start - range.start;
-        let force = &mut own.force[k0..k0 + len];
-        let torque = &mut own.torque[k0..k0 + len];
-        let rolling = &mut own.rolling[k0..k0 + len];
-        let own_contacts = &mut own.contacts[k0..k0 + len];
-        let full_step = &mut own.full_step[k0..k0 + len];
         for lane in 0..len {
             let i = start + lane;
             let c = &chunk;
-            force[lane] = [c.force[0][lane], c.force[1][lane], c.force[2][lane]];
-            torque[lane] = [c.torque[0][lane], c.torque[1][lane], c.torque[2][lane]];
-            rolling[lane] = c.rolling[lane];
-            own_contacts[lane] = contacts[lane];
-            let x = [c.position[0][lane], c.position[1][lane], c.position[2][lane]];
-            let v = [c.velocity[0][lane], c.velocity[1][lane], c.velocity[2][lane]];
-            let w = [c.omega[0][lane], c.omega[1][lane], c.omega[2][lane]];
             if kick_after && !drift_ahead {
-                kin.set(i, 1, v);
-                kin.set(i, 2, w);
+                let s = &*state;
+                kin.set(i, 1, [s.velocity[0][lane], s.velocity[1][lane], s.velocity[2][lane]]);
+                kin.set(i, 2, [s.omega[0][lane], s.omega[1][lane], s.omega[2][lane]]);
             }
             if stats.bad.is_none() && !c.finite[lane] {
                 stats.bad = Some(i);
             }
             stats.kinetic += c.kinetic[lane];
             stats.max_speed_sq = stats.max_speed_sq.max(c.speed_sq[lane]);
-            stats.deposited += usize::from(contacts[lane] > 0);
-            if wall_overlap_ratio[lane] > stats.wall_worst.0 {
-                stats.wall_worst = (wall_overlap_ratio[lane], i);
+            stats.deposited += usize::from(state.contacts[lane] > 0);
+            if c.wall_overlap_ratio[lane] > stats.wall_worst.0 {
+                stats.wall_worst = (c.wall_overlap_ratio[lane], i);
             }
             if kick_after && drift_ahead {
-                full_step[lane] = [x, v, w];
                 let next = |a: &[[f64; CHUNK]; 3]| [a[0][lane], a[1][lane], a[2][lane]];
                 kin.set(i, 0, next(&c.next_position));
                 kin.set(i, 1, next(&c.next_velocity));
@@ -1174,15 +1211,13 @@ fn particle_pass(shared: &Shared<'_>, own: &mut Own<'_>, kick_after: bool, drift
 /// The chunk's particles from `start`, one by one: their state, their pair
 /// forces gathered in pair order, and the plate (van der Waals and
 /// contact). Lanes past `len` keep stale values, computed on and ignored.
-#[allow(clippy::too_many_arguments)]
 fn gather_and_plate(
     shared: &Shared<'_>,
     own: &mut Own<'_>,
     start: usize,
     len: usize,
     c: &mut Chunk,
-    contacts: &mut [u32; CHUNK],
-    wall_overlap_ratio: &mut [f64; CHUNK],
+    s: &mut ChunkState,
 ) {
     let team = &shared.team;
     let list = team.list;
@@ -1247,15 +1282,15 @@ fn gather_and_plate(
         }
         c.field[lane] = local_field(&team.field, constants.side_x_m, constants.side_z_m, x[0], x[2]);
         for d in 0..3 {
-            c.position[d][lane] = x[d];
-            c.velocity[d][lane] = v[d];
-            c.omega[d][lane] = w[d];
-            c.force[d][lane] = total_f[d];
-            c.torque[d][lane] = total_t[d];
+            s.position[d][lane] = x[d];
+            s.velocity[d][lane] = v[d];
+            s.omega[d][lane] = w[d];
+            s.force[d][lane] = total_f[d];
+            s.torque[d][lane] = total_t[d];
         }
-        c.rolling[lane] = total_roll;
-        contacts[lane] = total_count;
-        wall_overlap_ratio[lane] = overlap_ratio;
+        s.rolling[lane] = total_roll;
+        s.contacts[lane] = total_count;
+        c.wall_overlap_ratio[lane] = overlap_ratio;
     }
 }
 
@@ -1364,7 +1399,7 @@ impl Lanes {
     /// (`AHEAD`), for every lane: the operations of one particle at a time
     /// (`kick`, `drift`), without branches.
     #[inline(always)]
-    fn advance<const KICK: bool, const AHEAD: bool>(&self, c: &mut Chunk, p: &Props<'_>) {
+    fn advance<const KICK: bool, const AHEAD: bool>(&self, c: &mut Chunk, s: &mut ChunkState, p: &Props<'_>) {
         let half = 0.5 * self.dt;
         let Props {
             radius,
@@ -1377,17 +1412,17 @@ impl Lanes {
         for lane in 0..CHUNK {
             let e_local = c.field[lane];
             let charge = charge_per_field[lane] * e_local;
-            let height = c.position[1][lane];
-            let mut force_y = c.force[1][lane] - charge * e_local;
+            let height = s.position[1][lane];
+            let mut force_y = s.force[1][lane] - charge * e_local;
             let image = forces::image_force(charge, height.max(0.5 * radius[lane]));
             force_y = if self.image_force { force_y - image } else { force_y };
-            c.force[1][lane] = force_y;
-            let f = [c.force[0][lane], force_y, c.force[2][lane]];
-            let t = [c.torque[0][lane], c.torque[1][lane], c.torque[2][lane]];
-            let mut v = [c.velocity[0][lane], c.velocity[1][lane], c.velocity[2][lane]];
-            let mut w = [c.omega[0][lane], c.omega[1][lane], c.omega[2][lane]];
+            s.force[1][lane] = force_y;
+            let f = [s.force[0][lane], force_y, s.force[2][lane]];
+            let t = [s.torque[0][lane], s.torque[1][lane], s.torque[2][lane]];
+            let mut v = [s.velocity[0][lane], s.velocity[1][lane], s.velocity[2][lane]];
+            let mut w = [s.omega[0][lane], s.omega[1][lane], s.omega[2][lane]];
             let (inverse_mass, inverse_inertia) = (inverse_mass[lane], inverse_inertia[lane]);
-            let rolling = c.rolling[lane];
+            let rolling = s.rolling[lane];
             if KICK {
                 kick(&mut v, &mut w, &f, &t, inverse_mass, inverse_inertia, rolling, half);
             }
@@ -1397,12 +1432,12 @@ impl Lanes {
             c.kinetic[lane] = kinetic;
             c.finite[lane] = kinetic.is_finite() && height.is_finite();
             for d in 0..3 {
-                c.velocity[d][lane] = v[d];
-                c.omega[d][lane] = w[d];
+                s.velocity[d][lane] = v[d];
+                s.omega[d][lane] = w[d];
             }
             if AHEAD {
                 kick(&mut v, &mut w, &f, &t, inverse_mass, inverse_inertia, rolling, half);
-                let position = [c.position[0][lane], height, c.position[2][lane]];
+                let position = [s.position[0][lane], height, s.position[2][lane]];
                 let x = drifted(position, v, self.dt, self.side_x, self.side_z);
                 c.moved_sq[lane] = displacement_sq(x, reference[lane], self.side_x, self.side_z);
                 for d in 0..3 {
