@@ -599,7 +599,7 @@ fn steps(
     // one pass over the particles and one barrier fewer a step. The shared
     // kinematics then hold step n + 1's drift while the run decides whether
     // step n was its last; if it was, each worker puts back its particles'
-    // full-step state, kept in `own.full_step`. The operations are those of
+    // full-step state, kept in its chunks' states. The operations are those of
     // the separate passes, in the same order, so the bits are the same.
     let drift_ahead = matches!(goal, Goal::Run { .. });
     // The pair pass's batch and law constants, made once a segment (the
