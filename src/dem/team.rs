@@ -1454,6 +1454,39 @@ impl Lanes {
 mod tests {
     use super::*;
 
+    /// The rule of `PairRecords`: a pair's stored tangential spring counts
+    /// only if the pair touched at the last step; one that came apart
+    /// starts again from zero and is handed back as zero.
+    #[test]
+    fn a_pair_that_comes_apart_forgets_its_tangential_spring() {
+        // Copied, not computed: compared bit for bit.
+        let bits = |h: [f64; 3]| h.map(f64::to_bits);
+        let records = PairRecords::new(&[[1e-9, 2e-9, 3e-9], [4e-9, 5e-9, 6e-9]]);
+        // At the start of a segment both histories are used as carried.
+        assert!(records.touched_before(0) && records.touched_before(1));
+        assert_eq!(
+            bits(records.history(1, records.touched_before(1))),
+            bits([4e-9, 5e-9, 6e-9])
+        );
+        // A step later pair 0 touches, pair 1 is apart.
+        records.set_output(
+            0,
+            &PairOutput {
+                force_i: [0.0; 3],
+                twist: [0.0; 3],
+                normal_abs: 1e-6,
+                active: true,
+                touching: true,
+            },
+        );
+        records.set_silent(1);
+        assert!(records.touched_before(0) && !records.touched_before(1));
+        assert_eq!(bits(records.history(1, records.touched_before(1))), bits([0.0; 3]));
+        let mut handed_back = [[9.0; 3]; 2];
+        records.store_history_into(&mut handed_back);
+        assert_eq!(handed_back.map(bits), [[1e-9, 2e-9, 3e-9], [0.0; 3]].map(bits));
+    }
+
     #[test]
     fn a_worker_that_panics_releases_the_others_instead_of_hanging_them() {
         let barrier = SpinBarrier::new(2);
