@@ -568,8 +568,8 @@ fn worker(
     if passed {
         for k in 0..own.range.len() {
             let (state, lane) = (&states[k / CHUNK], k % CHUNK);
-            own.force[k] = [state.force[0][lane], state.force[1][lane], state.force[2][lane]];
-            own.torque[k] = [state.torque[0][lane], state.torque[1][lane], state.torque[2][lane]];
+            own.force[k] = lane_of(&state.force, lane);
+            own.torque[k] = lane_of(&state.torque, lane);
             own.rolling[k] = state.rolling[lane];
             own.contacts[k] = state.contacts[lane];
         }
@@ -795,10 +795,9 @@ fn restore_full_step(shared: &Shared<'_>, own: &Own<'_>, states: &[ChunkState]) 
     let kin = shared.team.kinematics;
     for (k, i) in own.range.clone().enumerate() {
         let (state, lane) = (&states[k / CHUNK], k % CHUNK);
-        let of = |a: &[[f64; CHUNK]; 3]| [a[0][lane], a[1][lane], a[2][lane]];
-        kin.set(i, 0, of(&state.position));
-        kin.set(i, 1, of(&state.velocity));
-        kin.set(i, 2, of(&state.omega));
+        kin.set(i, 0, lane_of(&state.position, lane));
+        kin.set(i, 1, lane_of(&state.velocity, lane));
+        kin.set(i, 2, lane_of(&state.omega, lane));
     }
 }
 
@@ -1090,6 +1089,12 @@ struct ParticleStats {
 /// Particles the particle pass takes at a time.
 const CHUNK: usize = 16;
 
+/// One lane's vector of a chunk's three component arrays.
+#[inline(always)]
+fn lane_of(a: &[[f64; CHUNK]; 3], lane: usize) -> [f64; 3] {
+    [a[0][lane], a[1][lane], a[2][lane]]
+}
+
 /// One chunk of particles' state after a particle pass, lane by lane
 /// (struct of arrays), kept from one pass to the next: the pass leaves it
 /// here instead of copying it out a particle at a time (those copies were
@@ -1182,9 +1187,8 @@ fn particle_pass(
             let i = start + lane;
             let c = &chunk;
             if kick_after && !drift_ahead {
-                let s = &*state;
-                kin.set(i, 1, [s.velocity[0][lane], s.velocity[1][lane], s.velocity[2][lane]]);
-                kin.set(i, 2, [s.omega[0][lane], s.omega[1][lane], s.omega[2][lane]]);
+                kin.set(i, 1, lane_of(&state.velocity, lane));
+                kin.set(i, 2, lane_of(&state.omega, lane));
             }
             if stats.bad.is_none() && !c.finite[lane] {
                 stats.bad = Some(i);
@@ -1196,10 +1200,9 @@ fn particle_pass(
                 stats.wall_worst = (c.wall_overlap_ratio[lane], i);
             }
             if kick_after && drift_ahead {
-                let next = |a: &[[f64; CHUNK]; 3]| [a[0][lane], a[1][lane], a[2][lane]];
-                kin.set(i, 0, next(&c.next_position));
-                kin.set(i, 1, next(&c.next_velocity));
-                kin.set(i, 2, next(&c.next_omega));
+                kin.set(i, 0, lane_of(&c.next_position, lane));
+                kin.set(i, 1, lane_of(&c.next_velocity, lane));
+                kin.set(i, 2, lane_of(&c.next_omega, lane));
                 stats.moved_sq = stats.moved_sq.max(c.moved_sq[lane]);
             }
         }
@@ -1418,9 +1421,9 @@ impl Lanes {
             force_y = if self.image_force { force_y - image } else { force_y };
             s.force[1][lane] = force_y;
             let f = [s.force[0][lane], force_y, s.force[2][lane]];
-            let t = [s.torque[0][lane], s.torque[1][lane], s.torque[2][lane]];
-            let mut v = [s.velocity[0][lane], s.velocity[1][lane], s.velocity[2][lane]];
-            let mut w = [s.omega[0][lane], s.omega[1][lane], s.omega[2][lane]];
+            let t = lane_of(&s.torque, lane);
+            let mut v = lane_of(&s.velocity, lane);
+            let mut w = lane_of(&s.omega, lane);
             let (inverse_mass, inverse_inertia) = (inverse_mass[lane], inverse_inertia[lane]);
             let rolling = s.rolling[lane];
             if KICK {
