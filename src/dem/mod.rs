@@ -241,8 +241,8 @@ fn kick(
     rolling: f64,
     half: f64,
 ) {
+    kick_linear(v, f, inverse_mass, half);
     for k in 0..3 {
-        v[k] += half * f[k] * inverse_mass;
         w[k] += half * t[k] * inverse_inertia;
     }
     // Computed for every particle and selected, not branched on, so that a
@@ -256,6 +256,14 @@ fn kick(
         scale(*w, (spin - slow) / spin)
     };
     *w = if rolling > 0.0 { rolled } else { *w };
+}
+
+/// The velocity part of [`kick`].
+#[inline(always)]
+fn kick_linear(v: &mut [f64; 3], f: &[f64; 3], inverse_mass: f64, half: f64) {
+    for k in 0..3 {
+        v[k] += half * f[k] * inverse_mass;
+    }
 }
 
 #[inline]

@@ -28,7 +28,7 @@ use super::lanes;
 use super::neighbours::{AS_PARTNER, NeighbourList, periodic, wrap};
 use super::{
     Constants, DemError, FieldSpec, HistorySample, Material, Progress, RunStatus, add, cross, dot, forces, kick,
-    local_field, scale, sub,
+    kick_linear, local_field, scale, sub,
 };
 
 /// Words per particle in the shared kinematics: position, velocity, spin.
@@ -1177,11 +1177,7 @@ fn particle_pass(
         let len = (range.end - start).min(CHUNK);
         gather_and_plate(shared, own, start, len, &mut chunk, state);
         let props = Props::of(team, start, &mut padded);
-        match (kick_after, drift_ahead) {
-            (true, true) => lanes.advance::<true, true>(&mut chunk, state, &props),
-            (true, false) => lanes.advance::<true, false>(&mut chunk, state, &props),
-            (false, _) => lanes.advance::<false, false>(&mut chunk, state, &props),
-        }
+        lanes.advance(kick_after, drift_ahead, turning(state, len), &mut chunk, state, &props);
         let kin = team.kinematics;
         for lane in 0..len {
             let i = start + lane;
@@ -1396,13 +1392,63 @@ struct Lanes {
     image_force: bool,
 }
 
+/// Whether any of the chunk's first `len` particles can change its spin
+/// this step: it spins (any bit set, so that -0 counts), a torque acts on
+/// it, or rolling resistance does. If none can, their spins stay +0 through
+/// both kicks bit for bit (`+0 + half * (+-0) * I^-1` is +0, and without
+/// rolling resistance `kick` keeps the spin), and the rotational energy
+/// `0.5 * 0 / I^-1` is +0; so [`Lanes::advance`] may leave all that out.
+/// In a falling cloud every chunk is still: the spins' square roots and
+/// divisions, two of each a particle, were the pass's costliest lines.
+fn turning(s: &ChunkState, len: usize) -> bool {
+    (0..len).any(|lane| {
+        (0..3).any(|d| s.omega[d][lane].to_bits() != 0 || s.torque[d][lane] != 0.0) || s.rolling[lane] > 0.0
+    })
+}
+
 impl Lanes {
-    /// Field force (Coulomb and image, 3.5), second half kick (`KICK`),
-    /// kinetic energy, and the next step's first half kick and drift
-    /// (`AHEAD`), for every lane: the operations of one particle at a time
-    /// (`kick`, `drift`), without branches.
+    /// [`Lanes::lanes`] for this pass (`kick_after`, `drift_ahead`), this
+    /// chunk (`turning`, see [`turning`]) and the scene's image force: each
+    /// combination is its own loop, free of what it does not need.
     #[inline(always)]
-    fn advance<const KICK: bool, const AHEAD: bool>(&self, c: &mut Chunk, s: &mut ChunkState, p: &Props<'_>) {
+    fn advance(
+        &self,
+        kick_after: bool,
+        drift_ahead: bool,
+        turning: bool,
+        c: &mut Chunk,
+        s: &mut ChunkState,
+        p: &Props<'_>,
+    ) {
+        macro_rules! with_flags {
+            ($kick:literal, $ahead:literal) => {
+                match (turning, self.image_force) {
+                    (true, true) => self.lanes::<$kick, $ahead, true, true>(c, s, p),
+                    (true, false) => self.lanes::<$kick, $ahead, true, false>(c, s, p),
+                    (false, true) => self.lanes::<$kick, $ahead, false, true>(c, s, p),
+                    (false, false) => self.lanes::<$kick, $ahead, false, false>(c, s, p),
+                }
+            };
+        }
+        match (kick_after, drift_ahead) {
+            (true, true) => with_flags!(true, true),
+            (true, false) => with_flags!(true, false),
+            (false, _) => with_flags!(false, false),
+        }
+    }
+
+    /// Field force (Coulomb, and image when `IMAGE`, 3.5), second half kick
+    /// (`KICK`), kinetic energy, and the next step's first half kick and
+    /// drift (`AHEAD`), for every lane: the operations of one particle at a
+    /// time (`kick`, `drift`), without branches. Without `TURNING` (see
+    /// [`turning`]) the spins are carried as they are.
+    #[inline(always)]
+    fn lanes<const KICK: bool, const AHEAD: bool, const TURNING: bool, const IMAGE: bool>(
+        &self,
+        c: &mut Chunk,
+        s: &mut ChunkState,
+        p: &Props<'_>,
+    ) {
         let half = 0.5 * self.dt;
         let Props {
             radius,
@@ -1417,8 +1463,9 @@ impl Lanes {
             let charge = charge_per_field[lane] * e_local;
             let height = s.position[1][lane];
             let mut force_y = s.force[1][lane] - charge * e_local;
-            let image = forces::image_force(charge, height.max(0.5 * radius[lane]));
-            force_y = if self.image_force { force_y - image } else { force_y };
+            if IMAGE {
+                force_y -= forces::image_force(charge, height.max(0.5 * radius[lane]));
+            }
             s.force[1][lane] = force_y;
             let f = [s.force[0][lane], force_y, s.force[2][lane]];
             let t = lane_of(&s.torque, lane);
@@ -1426,11 +1473,24 @@ impl Lanes {
             let mut w = lane_of(&s.omega, lane);
             let (inverse_mass, inverse_inertia) = (inverse_mass[lane], inverse_inertia[lane]);
             let rolling = s.rolling[lane];
+            // Kicks the lane's velocity, and its spin if it may turn.
+            let kick_lane = |v: &mut [f64; 3], w: &mut [f64; 3]| {
+                if TURNING {
+                    kick(v, w, &f, &t, inverse_mass, inverse_inertia, rolling, half);
+                } else {
+                    kick_linear(v, &f, inverse_mass, half);
+                }
+            };
             if KICK {
-                kick(&mut v, &mut w, &f, &t, inverse_mass, inverse_inertia, rolling, half);
+                kick_lane(&mut v, &mut w);
             }
             let speed_sq = dot(v, v);
-            let kinetic = 0.5 * mass[lane] * speed_sq + 0.5 * dot(w, w) / inverse_inertia;
+            let rotational = if TURNING {
+                0.5 * dot(w, w) / inverse_inertia
+            } else {
+                0.0
+            };
+            let kinetic = 0.5 * mass[lane] * speed_sq + rotational;
             c.speed_sq[lane] = speed_sq;
             c.kinetic[lane] = kinetic;
             c.finite[lane] = kinetic.is_finite() && height.is_finite();
@@ -1439,7 +1499,7 @@ impl Lanes {
                 s.omega[d][lane] = w[d];
             }
             if AHEAD {
-                kick(&mut v, &mut w, &f, &t, inverse_mass, inverse_inertia, rolling, half);
+                kick_lane(&mut v, &mut w);
                 let position = [s.position[0][lane], height, s.position[2][lane]];
                 let x = drifted(position, v, self.dt, self.side_x, self.side_z);
                 c.moved_sq[lane] = displacement_sq(x, reference[lane], self.side_x, self.side_z);
