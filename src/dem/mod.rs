@@ -353,6 +353,8 @@ pub struct Simulation {
     /// Consecutive steps at rest (run control).
     calm_steps: u64,
     chunks: usize,
+    /// Where the particle pass has cost what, to split it between workers.
+    split: team::MeasuredSplit,
 }
 
 impl Simulation {
@@ -504,6 +506,7 @@ impl Simulation {
             initial_kinetic_j: 0.0,
             calm_steps: 0,
             chunks,
+            split: team::MeasuredSplit::default(),
         };
         simulation.neighbours.rebuild(
             &simulation.particles.position,
@@ -564,12 +567,14 @@ impl Simulation {
             let kinematics = team::Kinematics::new(order, &p.position, &p.velocity, &p.omega);
             let records = team::PairRecords::new(&self.neighbours.history);
             let mut slotted = Slotted::gather(order, p);
+            let ranges = team::particle_ranges(&self.neighbours, n, threads, &self.split);
+            let steps_before = clock.steps;
             let mut owns = Vec::with_capacity(threads);
             {
                 let (mut force, mut torque) = (&mut slotted.force[..], &mut slotted.torque[..]);
                 let (mut rolling, mut contacts) = (&mut slotted.rolling[..], &mut slotted.contacts[..]);
                 let mut wall_history = &mut slotted.wall_history[..];
-                for range in team::particle_ranges(&self.neighbours, n, threads) {
+                for range in ranges.iter().cloned() {
                     let len = range.len();
                     let (f, f_rest) = force.split_at_mut(len);
                     let (t, t_rest) = torque.split_at_mut(len);
@@ -605,7 +610,7 @@ impl Simulation {
                 list_stale: self.neighbours.reference.len() != n,
                 threads,
             };
-            let (end, after) = team::run_segment(
+            let (end, after, seconds) = team::run_segment(
                 shared,
                 owns,
                 start,
@@ -618,6 +623,10 @@ impl Simulation {
                 }),
             );
             clock = after;
+            // A lone force evaluation (the initial one) measures too little.
+            if threads > 1 && clock.steps > steps_before {
+                self.split.record(&self.neighbours, n, &ranges, &seconds);
+            }
             let order = &self.neighbours.order;
             kinematics.store_into(order, &mut p.position, &mut p.velocity, &mut p.omega);
             slotted.scatter(order, p);
@@ -638,6 +647,7 @@ impl Simulation {
                     );
                     start = team::Start::Forces;
                 }
+                team::End::Resplit => start = team::Start::Forces,
                 team::End::Done(status) => return Ok(status),
                 team::End::Failed(error) => return Err(error),
                 team::End::EnergyBudget {

@@ -492,6 +492,33 @@ fn same_scene_seed_and_threads_give_bit_identical_runs() {
     assert_eq!(one, bits(&small_run(2, 3000, Stepping::Single)));
 }
 
+/// The kinetic energy a run reports every 100 steps (bits), on `threads`.
+fn kinetic_history(threads: usize) -> Vec<u64> {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+    pool.install(|| {
+        let mut scene = DemScene::default();
+        scene.particles = 800;
+        scene.field.field_v_per_m = 1e5;
+        let mut sim = Simulation::new(scene).unwrap();
+        let mut history = Vec::new();
+        sim.run(Some(3000), 100, &AtomicBool::new(false), &mut |_| {}, &mut history)
+            .unwrap();
+        history.iter().map(|h| h.kinetic_energy_j.to_bits()).collect()
+    })
+}
+
+#[test]
+fn the_kinetic_energy_is_summed_in_an_order_no_split_changes() {
+    // The workers' particle ranges follow measured times, so they differ
+    // from run to run and with the thread count; the energy is summed per
+    // group of slots and then over the groups in order, so its every bit
+    // stays (reports also from the segments that were split again).
+    let one = kinetic_history(1);
+    assert_eq!(one.len(), 30);
+    assert_eq!(one, kinetic_history(2));
+    assert_eq!(one, kinetic_history(3));
+}
+
 #[test]
 fn a_cancelled_run_leaves_the_state_of_its_last_full_step() {
     // The run has already drifted step 3001 when it sees the flag at its
