@@ -895,11 +895,15 @@ impl Slotted {
 }
 
 /// The normal force (repulsive positive) and the tangential force on i.
+#[cfg(test)]
 struct ContactForce {
     normal: f64,
     tangential: [f64; 3],
 }
 
+/// The contact law of one contact, scalar: the reference the batched law
+/// of [`lanes`] is tested against (the runs use only the batches).
+#[cfg(test)]
 #[allow(clippy::too_many_arguments)]
 fn contact_law(
     relative_velocity: [f64; 3],
@@ -1037,6 +1041,10 @@ fn pair_contact(
     )
 }
 
+/// The law of a particle on the plate, as the particle pass evaluated it
+/// before the plate's batches; kept as the reference their test compares
+/// against.
+#[cfg(test)]
 #[allow(clippy::too_many_arguments)]
 fn wall_contact(
     velocity: [f64; 3],

@@ -785,7 +785,7 @@ fn steps(
         // Gather, plate, field, second half kick.
         let kick_after = !matches!(goal, Goal::Initial);
         let began = std::time::Instant::now();
-        let stats = particle_pass(shared, own, states, kick_after, drift_ahead);
+        let stats = particle_pass(shared, &law, own, states, kick_after, drift_ahead);
         *seconds += began.elapsed().as_secs_f64();
         *passed = true;
         let slot = &shared.slots[me];
@@ -1294,6 +1294,7 @@ struct Chunk {
 /// the same.
 fn particle_pass(
     shared: &Shared<'_>,
+    law: &lanes::LawConstants,
     own: &mut Own<'_>,
     states: &mut [ChunkState],
     kick_after: bool,
@@ -1308,6 +1309,7 @@ fn particle_pass(
         moved_sq: 0.0,
     };
     let mut chunk = Chunk::default();
+    let mut plate = PlateBatch::default();
     let mut padded = PaddedProps::default();
     let lanes = Lanes {
         dt: team.constants.dt_s,
@@ -1320,7 +1322,7 @@ fn particle_pass(
     let mut group_kinetic = 0.0;
     for state in states.iter_mut() {
         let len = (range.end - start).min(CHUNK);
-        gather_and_plate(shared, own, start, len, &mut chunk, state);
+        gather_and_plate(shared, law, &mut plate, own, start, len, &mut chunk, state);
         let props = Props::of(team, start, &mut padded);
         lanes.advance(kick_after, drift_ahead, turning(state, len), &mut chunk, state, &props);
         let kin = team.kinematics;
@@ -1359,8 +1361,11 @@ fn particle_pass(
 /// The chunk's particles from `start`, one by one: their state, their pair
 /// forces gathered in pair order, and the plate (van der Waals and
 /// contact). Lanes past `len` keep stale values, computed on and ignored.
+#[allow(clippy::too_many_arguments)]
 fn gather_and_plate(
     shared: &Shared<'_>,
+    law: &lanes::LawConstants,
+    plate: &mut PlateBatch,
     own: &mut Own<'_>,
     start: usize,
     len: usize,
@@ -1402,32 +1407,6 @@ fn gather_and_plate(
         if material.hamaker_j > 0.0 && gap < constants.vdw_cutoff_m {
             total_f[1] -= forces::vdw_sphere_plate(material.hamaker_j, r, gap.max(material.minimum_separation_m));
         }
-        let mut overlap_ratio = 0.0;
-        if gap < 0.0 {
-            let overlap = -gap;
-            overlap_ratio = overlap / r;
-            let normal = [0.0, -1.0, 0.0];
-            let contact = super::wall_contact(
-                v,
-                w,
-                r,
-                &super::PairConstants::of_wall(r, team.mass[i], &constants),
-                normal,
-                overlap,
-                &mut own.wall_history[k],
-                constants.dt_s,
-                &material,
-                &constants,
-                shared.tangent_ratio,
-            );
-            total_f[1] += contact.normal;
-            add(&mut total_f, contact.tangential);
-            add(&mut total_t, scale(cross(normal, contact.tangential), r));
-            total_roll += mu_r * r * contact.normal.abs();
-            total_count += 1;
-        } else {
-            own.wall_history[k] = [0.0; 3];
-        }
         c.field[lane] = local_field(&team.field, constants.side_x_m, constants.side_z_m, x[0], x[2]);
         for d in 0..3 {
             s.position[d][lane] = x[d];
@@ -1438,7 +1417,119 @@ fn gather_and_plate(
         }
         s.rolling[lane] = total_roll;
         s.contacts[lane] = total_count;
+        let mut overlap_ratio = 0.0;
+        if gap < 0.0 {
+            let overlap = -gap;
+            overlap_ratio = overlap / r;
+            let pair = super::PairConstants::of_wall(r, team.mass[i], &constants);
+            plate.queue(lane, v, w, r, overlap, own.wall_history[k], &pair);
+            if plate.len == lanes::LANES {
+                plate.drain(
+                    law,
+                    start - own.range.start,
+                    own.wall_history,
+                    s,
+                    &team.radius[start..],
+                    mu_r,
+                );
+            }
+        } else {
+            own.wall_history[k] = [0.0; 3];
+        }
         c.wall_overlap_ratio[lane] = overlap_ratio;
+    }
+    plate.drain(
+        law,
+        start - own.range.start,
+        own.wall_history,
+        s,
+        &team.radius[start..],
+        mu_r,
+    );
+}
+
+/// Plate contacts of a chunk waiting for their contact law, run
+/// [`lanes::LANES`] at a time like the pairs'. The plate is a pair whose
+/// partner stands still, so the law's inputs are those of
+/// [`super::wall_contact`]: the velocity for the velocity difference,
+/// `R w` for the spin, the normal `-y`. Its results are added to the
+/// particle's sums after its pairs and the plate's van der Waals, in the
+/// order of one particle at a time, so the bits are the same. One at a
+/// time, the law is a chain of square roots each waiting for the last; the
+/// bottom layer of the benchmark bed has one per particle. Batched, the
+/// bed (N = 3500, 2 threads, five interleaved runs of 3000 steps) went
+/// from a median of 1.342e7 to 1.359e7 particle-steps/s, within the noise.
+#[derive(Default)]
+struct PlateBatch {
+    /// The chunk lane of each queued contact.
+    lanes: [usize; lanes::LANES],
+    len: usize,
+    input: lanes::ContactInputs,
+    output: lanes::ContactOutputs,
+}
+
+/// The plate's normal, from the particle towards the plate.
+const PLATE_NORMAL: [f64; 3] = [0.0, -1.0, 0.0];
+
+impl PlateBatch {
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    fn queue(
+        &mut self,
+        lane: usize,
+        v: [f64; 3],
+        w: [f64; 3],
+        r: f64,
+        overlap: f64,
+        history: [f64; 3],
+        pair: &super::PairConstants,
+    ) {
+        let q = self.len;
+        self.lanes[q] = lane;
+        let input = &mut self.input;
+        for d in 0..3 {
+            input.velocity_difference[d][q] = v[d];
+            input.spin[d][q] = w[d] * r;
+            input.normal[d][q] = PLATE_NORMAL[d];
+            input.history[d][q] = history[d];
+        }
+        input.overlap[q] = overlap;
+        lanes::set_pair_constants(input, q, pair);
+        self.len += 1;
+    }
+
+    /// Runs the queued contacts' law and adds their forces to the chunk's
+    /// sums; `first` is the chunk's first particle in the worker's arrays,
+    /// `radius` the radii from the chunk's first slot on.
+    fn drain(
+        &mut self,
+        law: &lanes::LawConstants,
+        first: usize,
+        wall_history: &mut [[f64; 3]],
+        s: &mut ChunkState,
+        radius: &[f64],
+        mu_r: f64,
+    ) {
+        if self.len == 0 {
+            return;
+        }
+        lanes::pair_contacts(&self.input, law, &mut self.output);
+        let out = &self.output;
+        for (q, &lane) in self.lanes[..self.len].iter().enumerate() {
+            let r = radius[lane];
+            wall_history[first + lane] = [out.history[0][q], out.history[1][q], out.history[2][q]];
+            let normal_force = out.normal_force[q];
+            let tangential = [out.tangential[0][q], out.tangential[1][q], out.tangential[2][q]];
+            let twist = scale(cross(PLATE_NORMAL, tangential), r);
+            s.force[1][lane] += normal_force;
+            for d in 0..3 {
+                s.force[d][lane] += tangential[d];
+                s.torque[d][lane] += twist[d];
+            }
+            s.rolling[lane] += mu_r * r * normal_force.abs();
+            s.contacts[lane] += 1;
+        }
+        self.len = 0;
     }
 }
 
@@ -1697,6 +1788,117 @@ mod tests {
         let mut handed_back = [[9.0; 3]; 2];
         records.store_history_into(&mut handed_back);
         assert_eq!(handed_back.map(bits), [[1e-9, 2e-9, 3e-9], [0.0; 3]].map(bits));
+    }
+
+    /// The plate's batched law is an optimisation only: each particle's
+    /// force, torque, rolling sum, contact count and history must be the
+    /// bits of the scalar `wall_contact` added one particle at a time,
+    /// sticking or sliding, with or without a history, with friction off.
+    #[test]
+    fn plate_contacts_in_batches_give_the_bits_of_one_at_a_time() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let constants = Constants {
+            dt_s: 1e-8,
+            effective_modulus_pa: 5.5e6,
+            damping_alpha: 0.8,
+            effective_shear_modulus_pa: 2.2e6,
+            vdw_cutoff_m: 0.0,
+            skin_m: 1e-6,
+            characteristic_speed: 1.0,
+            settle_speed: 1e-3,
+            max_time_s: 1.0,
+            expected_time_s: 1.0,
+            side_x_m: 1e-4,
+            side_z_m: 1e-4,
+            energy_budget_j: 1.0,
+            uniform_pair: None,
+            uniform_wall: None,
+        };
+        let tangent_ratio = 1.17;
+        let mu_r = 0.02;
+        for friction in [0.4, 0.0] {
+            let material = Material {
+                sliding_friction: friction,
+                ..Material::default()
+            };
+            let law = lanes::LawConstants::new(constants.dt_s, &material, &constants, tangent_ratio);
+            for round in 0..50 {
+                // Twelve of sixteen lanes touch the plate: one full batch
+                // drained on the way, one part-full at the end.
+                let mut state = ChunkState::default();
+                let mut radius = [0.0; CHUNK];
+                let mut history = [[0.0; 3]; CHUNK];
+                let mut expected = Vec::new();
+                let mut plate = PlateBatch::default();
+                for lane in 0..CHUNK {
+                    let r = rng.random_range(1e-6..1e-5);
+                    radius[lane] = r;
+                    let speed = [1e-6, 1e-3, 1.0][round % 3];
+                    let v = [0, 1, 2].map(|_| rng.random_range(-speed..speed));
+                    let w = [0, 1, 2].map(|_| rng.random_range(-speed..speed) / r);
+                    let before = [0, 1, 2].map(|_| rng.random_range(-1e-9..1e-9));
+                    for (d, &b) in before.iter().enumerate() {
+                        state.force[d][lane] = b;
+                        state.torque[d][lane] = 1e-3 * b;
+                    }
+                    state.rolling[lane] = 1e-15;
+                    state.contacts[lane] = 2;
+                    history[lane] = match (round + lane) % 4 {
+                        0 => [0.0; 3],
+                        1 => [1e-12, -2e-12, 3e-13],
+                        2 => [1e-6, 0.0, -1e-6],
+                        _ => [0.0, 1e-9, 0.0],
+                    };
+                    if lane % 4 == 3 {
+                        expected.push(None);
+                        continue;
+                    }
+                    let overlap = rng.random_range(1e-10..1e-7);
+                    let mass = rng.random_range(1e-14..1e-11);
+                    let pair = super::super::PairConstants::of_wall(r, mass, &constants);
+                    let mut scalar_history = history[lane];
+                    let contact = super::super::wall_contact(
+                        v,
+                        w,
+                        r,
+                        &pair,
+                        PLATE_NORMAL,
+                        overlap,
+                        &mut scalar_history,
+                        constants.dt_s,
+                        &material,
+                        &constants,
+                        tangent_ratio,
+                    );
+                    // One particle at a time, as the pass added it.
+                    let mut f = before;
+                    let mut t = before.map(|b| 1e-3 * b);
+                    f[1] += contact.normal;
+                    add(&mut f, contact.tangential);
+                    add(&mut t, scale(cross(PLATE_NORMAL, contact.tangential), r));
+                    let roll = 1e-15 + mu_r * r * contact.normal.abs();
+                    expected.push(Some((f, t, roll, scalar_history)));
+                    plate.queue(lane, v, w, r, overlap, history[lane], &pair);
+                    if plate.len == lanes::LANES {
+                        plate.drain(&law, 0, &mut history, &mut state, &radius, mu_r);
+                    }
+                }
+                plate.drain(&law, 0, &mut history, &mut state, &radius, mu_r);
+                for (lane, want) in expected.iter().enumerate() {
+                    let Some((f, t, roll, h)) = want else {
+                        assert_eq!(state.contacts[lane], 2, "lane {lane} is off the plate");
+                        continue;
+                    };
+                    let bits = |v: [f64; 3]| v.map(f64::to_bits);
+                    assert_eq!(bits(lane_of(&state.force, lane)), bits(*f), "force, lane {lane}");
+                    assert_eq!(bits(lane_of(&state.torque, lane)), bits(*t), "torque, lane {lane}");
+                    assert_eq!(state.rolling[lane].to_bits(), roll.to_bits(), "rolling, lane {lane}");
+                    assert_eq!(state.contacts[lane], 3);
+                    assert_eq!(bits(history[lane]), bits(*h), "history, lane {lane}");
+                }
+            }
+        }
     }
 
     /// The split: equal estimated cost per worker until measured, then
