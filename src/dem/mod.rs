@@ -353,8 +353,6 @@ pub struct Simulation {
     /// Consecutive steps at rest (run control).
     calm_steps: u64,
     chunks: usize,
-    /// Where the particle pass has cost what, to split it between workers.
-    split: team::MeasuredSplit,
 }
 
 impl Simulation {
@@ -506,7 +504,6 @@ impl Simulation {
             initial_kinetic_j: 0.0,
             calm_steps: 0,
             chunks,
-            split: team::MeasuredSplit::default(),
         };
         simulation.neighbours.rebuild(
             &simulation.particles.position,
@@ -567,8 +564,7 @@ impl Simulation {
             let kinematics = team::Kinematics::new(order, &p.position, &p.velocity, &p.omega);
             let records = team::PairRecords::new(&self.neighbours.history);
             let mut slotted = Slotted::gather(order, p);
-            let ranges = team::particle_ranges(&self.neighbours, n, threads, &self.split);
-            let steps_before = clock.steps;
+            let ranges = team::particle_ranges(&self.neighbours, n, threads);
             let mut owns = Vec::with_capacity(threads);
             {
                 let (mut force, mut torque) = (&mut slotted.force[..], &mut slotted.torque[..]);
@@ -610,7 +606,7 @@ impl Simulation {
                 list_stale: self.neighbours.reference.len() != n,
                 threads,
             };
-            let (end, after, seconds) = team::run_segment(
+            let (end, after) = team::run_segment(
                 shared,
                 owns,
                 start,
@@ -623,10 +619,6 @@ impl Simulation {
                 }),
             );
             clock = after;
-            // A lone force evaluation (the initial one) measures too little.
-            if threads > 1 && clock.steps > steps_before {
-                self.split.record(&self.neighbours, n, &ranges, &seconds);
-            }
             let order = &self.neighbours.order;
             kinematics.store_into(order, &mut p.position, &mut p.velocity, &mut p.omega);
             slotted.scatter(order, p);
@@ -647,7 +639,6 @@ impl Simulation {
                     );
                     start = team::Start::Forces;
                 }
-                team::End::Resplit => start = team::Start::Forces,
                 team::End::Done(status) => return Ok(status),
                 team::End::Failed(error) => return Err(error),
                 team::End::EnergyBudget {

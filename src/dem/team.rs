@@ -242,97 +242,29 @@ impl PairRecords {
     }
 }
 
-/// Bins of slot order in which [`MeasuredSplit`] keeps what the particle
-/// pass cost.
-const SPLIT_BINS: usize = 64;
-
-/// What the particle pass has cost per unit of [`particle_cost`], in
-/// [`SPLIT_BINS`] equal bins of slot order, as measured on the last
-/// segments.
-///
-/// Why measured: no fixed estimate held. The slots run up from the plate,
-/// so the first worker gets the particles on the plate (a scalar plate
-/// contact each) and, in a fall, the bed (spins, torques, rolling
-/// resistance) while the last gets the still cloud. With the estimate alone
-/// the second worker waited at the particle barrier for 17 % of a
-/// benchmark fall (N = 3500, 0.65 s of 4 s) and 8 % of the bed. Measured,
-/// the waits fell to 0.1 s and 0.03 s; interleaved runs (2 threads) gave
-/// the fall +7 % (medians 4.46e7 -> 4.75e7 particle-steps/s, 50,000 steps)
-/// and the bed -2 to -3 % (1.35e7 -> 1.32e7): there the first worker then
-/// owns fewer pair rows, and its pair pass grew by as much as its particle
-/// pass shrank. Splitting on the time of the own pair blocks as well gave
-/// the bed -1 % and the fall only +2 %.
-///
-/// A segment is split anew at its next start (a rebuild), or after
-/// [`RESPLIT_AFTER_STEPS`] steps if the times differ by more than
-/// [`RESPLIT_IMBALANCE`]: a settled bed goes thousands of steps without a
-/// rebuild.
-///
-/// The split cannot change a result: every sum over particles is taken per
-/// group of [`GROUP`] slots and then over the groups in slot order (see
-/// [`particle_pass`]), and the ranges start on group boundaries.
-#[derive(Debug, Clone, Default)]
-pub(super) struct MeasuredSplit {
-    /// Seconds per unit of estimated cost; empty until a first measurement.
-    unit: Vec<f64>,
-}
-
-impl MeasuredSplit {
-    /// Folds in one segment's measurement: worker k took `seconds[k]` on
-    /// `ranges[k]` of the `n` slots. Each bin whose centre a range holds
-    /// moves halfway to that range's cost per unit (all the way the first
-    /// time), so one noisy segment cannot swing the split.
-    pub(super) fn record(&mut self, list: &NeighbourList, n: usize, ranges: &[Range<usize>], seconds: &[f64]) {
-        if n == 0 {
-            return;
-        }
-        let first = self.unit.is_empty();
-        if first {
-            self.unit = vec![0.0; SPLIT_BINS];
-        }
-        for (range, &time) in ranges.iter().zip(seconds) {
-            let estimate: usize = range.clone().map(|i| particle_cost(list, i)).sum();
-            if estimate == 0 || time.is_nan() || time <= 0.0 {
-                continue;
-            }
-            let unit = time / estimate as f64;
-            for (bin, value) in self.unit.iter_mut().enumerate() {
-                let centre = (2 * bin + 1) * n / (2 * SPLIT_BINS);
-                if range.contains(&centre) {
-                    *value = if first || *value <= 0.0 {
-                        unit
-                    } else {
-                        0.5 * (*value + unit)
-                    };
-                }
-            }
-        }
-        // A bin no range reached (a range shorter than a bin) takes its
-        // neighbour's value.
-        let known = self.unit.iter().copied().find(|&u| u > 0.0).unwrap_or(1.0);
-        let mut last = known;
-        for value in &mut self.unit {
-            if *value > 0.0 {
-                last = *value;
-            } else {
-                *value = last;
-            }
-        }
-    }
-
-    /// The weight of slot `i` of `n`: its bin's cost per unit, or 1 before
-    /// any measurement.
-    fn weight(&self, i: usize, n: usize) -> f64 {
-        self.unit.get(i * SPLIT_BINS / n.max(1)).copied().unwrap_or(1.0)
-    }
-}
-
 /// An estimate of slot `i`'s share of the particle pass: a pair gathered
 /// from the particle's own row is read in sequence, one gathered as
 /// partner is a scattered read that costs about four times as much
 /// (measured on the benchmark bed), and the rest of a particle's work (its
 /// state, the field, both kicks, the drift and the stores) about 24 times
-/// as much. [`MeasuredSplit`] corrects it where it is wrong.
+/// as much. (With 8 there, the worker with the bed waited at the particle
+/// barrier for the one with the cloud: on the benchmark scene at N = 3500,
+/// 2 threads, seven interleaved runs each, 24 gave medians of 2.61e7
+/// against 2.37e7 particle-steps/s in the fall and 9.3e6 against 8.4e6 on
+/// the bed.)
+///
+/// The estimate still leaves the second worker waiting at the particle
+/// barrier for 17 % of the benchmark fall at N = 3500 (0.65 s of 4 s; the
+/// first worker has the plate and the bed, whose spins and contacts cost
+/// more than the still cloud's particles) and 8 % of the bed. A split that
+/// followed measured pass times (tried and taken out again) cut those waits
+/// to 0.1 and 0.03 s, and gave the fall +7 % (interleaved medians 4.46e7 ->
+/// 4.75e7), but the bed -2 to -3 % (the first worker then owned fewer pair
+/// rows and its pair pass grew by as much as its particle pass shrank) and
+/// the slowest calibration point (cohesive 1 um) 175-197 s against 166-175
+/// s, on a machine whose noise it chased. The ranges start on group
+/// boundaries all the same (see [`GROUP`]), so a better split can come
+/// without changing a bit.
 fn particle_cost(list: &NeighbourList, i: usize) -> usize {
     let rows = list
         .offsets
@@ -348,27 +280,23 @@ fn particle_cost(list: &NeighbourList, i: usize) -> usize {
 }
 
 /// The workers' particle ranges: contiguous, each starting on a group
-/// boundary (a multiple of [`GROUP`]), and balanced by the estimated cost
-/// times the measured cost per unit where the slot lies.
-pub(super) fn particle_ranges(
-    list: &NeighbourList,
-    n: usize,
-    threads: usize,
-    split: &MeasuredSplit,
-) -> Vec<Range<usize>> {
-    let chunks = n.div_ceil(GROUP);
-    let chunk_cost = |c: usize| -> f64 {
+/// boundary (a multiple of [`GROUP`]), and balanced by the estimated cost.
+/// The kinetic energy is summed per group and then over the groups in
+/// order, so the split changes no bit of a run.
+pub(super) fn particle_ranges(list: &NeighbourList, n: usize, threads: usize) -> Vec<Range<usize>> {
+    let groups = n.div_ceil(GROUP);
+    let group_cost = |c: usize| -> usize {
         (c * GROUP..((c + 1) * GROUP).min(n))
-            .map(|i| particle_cost(list, i) as f64 * split.weight(i, n))
+            .map(|i| particle_cost(list, i))
             .sum()
     };
-    let costs: Vec<f64> = (0..chunks).map(chunk_cost).collect();
-    let total: f64 = costs.iter().sum();
+    let costs: Vec<usize> = (0..groups).map(group_cost).collect();
+    let total: usize = costs.iter().sum();
     let mut ranges = Vec::with_capacity(threads);
-    let (mut start, mut c, mut done) = (0, 0, 0.0);
+    let (mut start, mut c, mut done) = (0, 0, 0);
     for k in 1..=threads {
-        let target = total * k as f64 / threads as f64;
-        while c < chunks && (done < target || k == threads) {
+        let target = total * k / threads;
+        while c < groups && (done < target || k == threads) {
             done += costs[c];
             c += 1;
         }
@@ -457,8 +385,6 @@ struct Slot {
     /// Lowest non-finite particle + 1, or 0.
     bad: AtomicU64,
     moved_sq: AtomicU64,
-    /// Seconds in particle passes so far this segment.
-    particle_seconds: AtomicU64,
 }
 
 fn load_f64(a: &AtomicU64) -> f64 {
@@ -507,9 +433,6 @@ pub(super) struct Clock {
 pub(super) enum End {
     /// A particle moved half the skin: rebuild and go on from the forces.
     Rebuild,
-    /// The workers' particle passes took unequal times: split again (see
-    /// [`MeasuredSplit`]) and go on from the forces, without a rebuild.
-    Resplit,
     /// The goal is reached (with the run's status for `Goal::Run`).
     Done(Option<RunStatus>),
     /// Kinetic energy beyond the budget: the caller names the fastest particle.
@@ -557,15 +480,6 @@ pub(super) struct Reporter<'a> {
     pub history: &'a mut Vec<HistorySample>,
 }
 
-/// Steps into a segment at which the workers' particle times are compared
-/// (enough for a stable measurement; a segment of the benchmark fall lasts
-/// about 85 steps, on a bed thousands).
-const RESPLIT_AFTER_STEPS: u64 = 200;
-
-/// The ratio of the slowest worker's particle time to the fastest's above
-/// which a segment ends to split again.
-const RESPLIT_IMBALANCE: f64 = 1.04;
-
 /// Blocks of pair-pass rows per worker.
 const PAIR_BLOCKS: usize = 8;
 
@@ -599,8 +513,7 @@ struct Shared<'a> {
 
 /// Runs one segment on `team.threads` workers (the calling thread is
 /// worker 0). `owns` are the workers' particle slices, in order, each
-/// starting on a chunk boundary. Returns also the seconds each worker
-/// spent in particle passes (for [`MeasuredSplit`]).
+/// starting on a group boundary.
 pub(super) fn run_segment(
     team: Team<'_>,
     owns: Vec<Own<'_>>,
@@ -608,7 +521,7 @@ pub(super) fn run_segment(
     goal: Goal,
     clock: Clock,
     reporter: Option<Reporter<'_>>,
-) -> (End, Clock, Vec<f64>) {
+) -> (End, Clock) {
     let threads = team.threads.max(1);
     let tangent_ratio = (2.0 - team.material.poisson_ratio) / (2.0 * (1.0 - team.material.poisson_ratio));
     let blocks = PAIR_BLOCKS * threads;
@@ -628,11 +541,10 @@ pub(super) fn run_segment(
     };
     let mut owns = owns.into_iter();
     let Some(first) = owns.next() else {
-        return (End::Done(None), clock, Vec::new());
+        return (End::Done(None), clock);
     };
     if threads == 1 {
-        let (end, clock, seconds) = worker(&shared, 0, first, start, goal, clock, reporter);
-        return (end, clock, vec![seconds]);
+        return worker(&shared, 0, first, start, goal, clock, reporter);
     }
     std::thread::scope(|scope| {
         let shared = &shared;
@@ -645,19 +557,17 @@ pub(super) fn run_segment(
                 })
             })
             .collect();
-        let (end, clock, seconds) = {
+        let result = {
             let _abandon = AbandonOnPanic(&shared.barrier);
             worker(shared, 0, first, start, goal, clock, reporter)
         };
-        let mut times = vec![seconds];
         for handle in others {
             // A worker that panicked would have left the others spinning, so
             // reaching here means each finished; its end equals worker 0's.
             let other = handle.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic));
-            debug_assert_eq!(other.0, end);
-            times.push(other.2);
+            debug_assert_eq!(other.0, result.0);
         }
-        (end, clock, times)
+        result
     })
 }
 
@@ -672,17 +582,15 @@ fn worker(
     goal: Goal,
     clock: Clock,
     reporter: Option<Reporter<'_>>,
-) -> (End, Clock, f64) {
+) -> (End, Clock) {
     let mut states = vec![ChunkState::default(); own.range.len().div_ceil(CHUNK)];
     let mut passed = false;
-    let mut seconds = 0.0;
-    let (end, clock) = steps(
+    let result = steps(
         shared,
         me,
         &mut own,
         &mut states,
         &mut passed,
-        &mut seconds,
         start,
         goal,
         clock,
@@ -697,11 +605,11 @@ fn worker(
             own.contacts[k] = state.contacts[lane];
         }
     }
-    (end, clock, seconds)
+    result
 }
 
 /// The steps of [`worker`]; `passed` is set once a particle pass has
-/// filled the chunks' states, and `seconds` adds up its particle passes.
+/// filled the chunks' states.
 #[allow(clippy::too_many_arguments)]
 fn steps(
     shared: &Shared<'_>,
@@ -709,7 +617,6 @@ fn steps(
     own: &mut Own<'_>,
     states: &mut [ChunkState],
     passed: &mut bool,
-    seconds: &mut f64,
     start: Start,
     goal: Goal,
     mut clock: Clock,
@@ -735,8 +642,6 @@ fn steps(
         shared.tangent_ratio,
     );
     let mut batch = Batch::default();
-    let mut segment_steps = 0u64;
-    let mut resplit = false;
     loop {
         if at == Start::Drift {
             let moved = kick_and_drift(shared, own);
@@ -784,12 +689,9 @@ fn steps(
 
         // Gather, plate, field, second half kick.
         let kick_after = !matches!(goal, Goal::Initial);
-        let began = std::time::Instant::now();
         let stats = particle_pass(shared, &law, own, states, kick_after, drift_ahead);
-        *seconds += began.elapsed().as_secs_f64();
         *passed = true;
         let slot = &shared.slots[me];
-        store_f64(&slot.particle_seconds, *seconds);
         store_f64(&slot.max_speed_sq, stats.max_speed_sq);
         slot.deposited.store(stats.deposited as u64, RELAXED);
         store_f64(&slot.wall_worst_ratio, stats.wall_worst.0);
@@ -834,14 +736,6 @@ fn steps(
         if kick_after {
             clock.steps += 1;
             clock.time_s += team.constants.dt_s;
-            segment_steps += 1;
-        }
-        // Once a segment, a split found unequal is redone (every worker
-        // reads the same times after the barrier, so all agree).
-        if segment_steps == RESPLIT_AFTER_STEPS && shared.slots.len() > 1 {
-            let times = shared.slots.iter().map(|s| load_f64(&s.particle_seconds));
-            let (least, most) = times.fold((f64::INFINITY, 0.0f64), |(a, b), t| (a.min(t), b.max(t)));
-            resplit = most > RESPLIT_IMBALANCE * least;
         }
         if let Err(e) = check_overlap(team, clock.steps, wall_ratio, wall_particle) {
             finish!(End::Failed(e));
@@ -919,9 +813,6 @@ fn steps(
             let moved = shared.slots.iter().map(|s| load_f64(&s.moved_sq)).fold(0.0, f64::max);
             if moved > 0.25 * skin * skin || team.list_stale {
                 return (End::Rebuild, clock);
-            }
-            if resplit {
-                return (End::Resplit, clock);
             }
             at = Start::Forces;
         }
@@ -1901,32 +1792,21 @@ mod tests {
         }
     }
 
-    /// The split: equal estimated cost per worker until measured, then
-    /// equal measured time; always on group boundaries.
+    /// The split balances the estimated cost and starts each range on a
+    /// group boundary (the kinetic energy's groups).
     #[test]
-    fn the_split_gives_a_region_measured_slower_fewer_particles() {
-        // An empty list: every slot's estimate is the base 24.
+    fn the_split_balances_the_estimate_on_group_boundaries() {
+        // An empty list: every slot's estimate is the base 24. 16 groups of
+        // 64 (the last of 40): the first worker's share ends with the group
+        // that passes half of 1000 x 24, the eighth; of three workers', the
+        // sixth (384 x 24 >= 8000) and the eleventh (704 x 24 >= 16000).
         let list = NeighbourList::default();
-        let n = 1000;
-        let mut split = MeasuredSplit::default();
-        // 16 groups of 64 (the last of 40): the first worker's share ends
-        // with the group that passes half of 1000 x 24, the eighth.
-        let even = particle_ranges(&list, n, 2, &split);
-        assert_eq!(even, vec![0..512, 512..1000]);
-        // The first worker took three times as long as the second: its
-        // slots weigh 3/512 of the total time each, the others 1/488, and
-        // half the total (2 of 4) is passed in the sixth group (6 x 64 x
-        // 3/512 = 2.25, five give 1.875).
-        split.record(&list, n, &even, &[3.0, 1.0]);
-        let measured = particle_ranges(&list, n, 2, &split);
-        assert_eq!(measured, vec![0..384, 384..1000]);
-        assert!(measured.iter().all(|r| r.start % GROUP == 0));
-        // The same measurement again moves each bin halfway, no further.
-        let before = split.unit.clone();
-        split.record(&list, n, &measured, &[1.0, 1.0]);
-        let (unit_0, unit_1) = (1.0 / (384.0 * 24.0), 1.0 / (616.0 * 24.0));
-        assert_eq!(split.unit[0].to_bits(), (0.5 * (before[0] + unit_0)).to_bits());
-        assert_eq!(split.unit[63].to_bits(), (0.5 * (before[63] + unit_1)).to_bits());
+        assert_eq!(particle_ranges(&list, 1000, 2), vec![0..512, 512..1000]);
+        assert_eq!(particle_ranges(&list, 1000, 3), vec![0..384, 384..704, 704..1000]);
+        // Two groups (1536 and 144) for three workers: the first group
+        // passes the first third and the second too, so the middle worker
+        // gets nothing and the last the rest.
+        assert_eq!(particle_ranges(&list, 70, 3), vec![0..64, 64..64, 64..70]);
     }
 
     #[test]
