@@ -564,13 +564,12 @@ impl Simulation {
             let kinematics = team::Kinematics::new(order, &p.position, &p.velocity, &p.omega);
             let records = team::PairRecords::new(&self.neighbours.history);
             let mut slotted = Slotted::gather(order, p);
-            let ranges = team::particle_ranges(&self.neighbours, n, threads);
             let mut owns = Vec::with_capacity(threads);
             {
                 let (mut force, mut torque) = (&mut slotted.force[..], &mut slotted.torque[..]);
                 let (mut rolling, mut contacts) = (&mut slotted.rolling[..], &mut slotted.contacts[..]);
                 let mut wall_history = &mut slotted.wall_history[..];
-                for range in ranges.iter().cloned() {
+                for range in team::particle_ranges(&self.neighbours, n, threads) {
                     let len = range.len();
                     let (f, f_rest) = force.split_at_mut(len);
                     let (t, t_rest) = torque.split_at_mut(len);
