@@ -253,12 +253,13 @@ fn one(input: &ContactInputs, lane: usize, law: &LawConstants) -> (ContactForce,
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
-    fn constants(alpha: f64) -> Constants {
+    /// Law constants of a small test contact, with damping `alpha`.
+    pub(in crate::dem) fn constants(alpha: f64) -> Constants {
         Constants {
             dt_s: 1e-8,
             effective_modulus_pa: 5.5e6,

@@ -1270,6 +1270,9 @@ fn gather_and_plate(
     let material = team.material;
     let constants = team.constants;
     let mu_r = material.rolling_friction;
+    // The plate batch's view of the chunk: its first particle in the
+    // worker's arrays, and the radii from its first slot on.
+    let (first, radius) = (start - own.range.start, &team.radius[start..]);
     for lane in 0..len {
         let i = start + lane;
         let k = i - own.range.start;
@@ -1315,28 +1318,14 @@ fn gather_and_plate(
             let pair = super::PairConstants::of_wall(r, team.mass[i], &constants);
             plate.queue(lane, v, w, r, overlap, own.wall_history[k], &pair);
             if plate.len == lanes::LANES {
-                plate.drain(
-                    law,
-                    start - own.range.start,
-                    own.wall_history,
-                    s,
-                    &team.radius[start..],
-                    mu_r,
-                );
+                plate.drain(law, first, own.wall_history, s, radius, mu_r);
             }
         } else {
             own.wall_history[k] = [0.0; 3];
         }
         c.wall_overlap_ratio[lane] = overlap_ratio;
     }
-    plate.drain(
-        law,
-        start - own.range.start,
-        own.wall_history,
-        s,
-        &team.radius[start..],
-        mu_r,
-    );
+    plate.drain(law, first, own.wall_history, s, radius, mu_r);
 }
 
 /// Plate contacts of a chunk waiting for their contact law, run
@@ -1689,23 +1678,7 @@ mod tests {
     fn plate_contacts_in_batches_give_the_bits_of_one_at_a_time() {
         use rand::{RngExt, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-        let constants = Constants {
-            dt_s: 1e-8,
-            effective_modulus_pa: 5.5e6,
-            damping_alpha: 0.8,
-            effective_shear_modulus_pa: 2.2e6,
-            vdw_cutoff_m: 0.0,
-            skin_m: 1e-6,
-            characteristic_speed: 1.0,
-            settle_speed: 1e-3,
-            max_time_s: 1.0,
-            expected_time_s: 1.0,
-            side_x_m: 1e-4,
-            side_z_m: 1e-4,
-            energy_budget_j: 1.0,
-            uniform_pair: None,
-            uniform_wall: None,
-        };
+        let constants = lanes::tests::constants(0.8);
         let tangent_ratio = 1.17;
         let mu_r = 0.02;
         for friction in [0.4, 0.0] {

@@ -434,15 +434,23 @@ enum Stepping {
     Cancelled,
 }
 
-/// Positions, velocities and spins after `steps` steps of an 800-particle
-/// scene on `threads` workers.
-fn small_run(threads: usize, steps: u64, stepping: Stepping) -> Vec<[f64; 3]> {
+/// `f` on the 800-particle scene of the determinism tests (E = 1e5 V/m),
+/// run on `threads` workers.
+fn on_small_scene<T: Send>(threads: usize, f: impl FnOnce(&mut Simulation) -> T + Send) -> T {
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
     pool.install(|| {
         let mut scene = DemScene::default();
         scene.particles = 800;
         scene.field.field_v_per_m = 1e5;
         let mut sim = Simulation::new(scene).unwrap();
+        f(&mut sim)
+    })
+}
+
+/// Positions, velocities and spins after `steps` steps of an 800-particle
+/// scene on `threads` workers.
+fn small_run(threads: usize, steps: u64, stepping: Stepping) -> Vec<[f64; 3]> {
+    on_small_scene(threads, |sim| {
         match stepping {
             Stepping::Single => {
                 for _ in 0..steps {
@@ -494,12 +502,7 @@ fn same_scene_seed_and_threads_give_bit_identical_runs() {
 
 /// The kinetic energy a run reports every 100 steps (bits), on `threads`.
 fn kinetic_history(threads: usize) -> Vec<u64> {
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
-    pool.install(|| {
-        let mut scene = DemScene::default();
-        scene.particles = 800;
-        scene.field.field_v_per_m = 1e5;
-        let mut sim = Simulation::new(scene).unwrap();
+    on_small_scene(threads, |sim| {
         let mut history = Vec::new();
         sim.run(Some(3000), 100, &AtomicBool::new(false), &mut |_| {}, &mut history)
             .unwrap();
