@@ -132,7 +132,13 @@ impl NeighbourList {
             let iy = (((p[1] - y_min) / cell).floor() as usize).min(ny - 1);
             (ix, iy, iz)
         };
-        let index = |ix: usize, iy: usize, iz: usize| (iy * nz + iz) * nx + ix;
+        // Cells by z slab, then height, then x: the workers' slot ranges are
+        // then slabs of z (periodic), each with its share of the bed and of
+        // the cloud above it. By height first, the first worker had the
+        // plate and the bed and the second the still cloud, and waited for
+        // the first at every barrier (17 % of the benchmark fall at
+        // N = 3500). x stays innermost for the scan's runs of three cells.
+        let index = |ix: usize, iy: usize, iz: usize| (iz * ny + iy) * nx + ix;
         // Counting sort of particles into cells.
         let cells = nx * ny * nz;
         let mut start = vec![0usize; cells + 1];
