@@ -126,9 +126,20 @@ impl NeighbourList {
         let y_max = positions.iter().map(|p| p[1]).fold(0.0f64, f64::max);
         let y_min = positions.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min).min(0.0);
         let ny = (((y_max - y_min) / cell).floor() as usize + 1).max(1);
+        // A wrapped coordinate's column is in range; `rem_euclid` (an
+        // integer division, two a particle and twice a rebuild) only for one
+        // outside the box.
+        let column = |t: f64, cells: usize| {
+            let c = t.floor() as isize;
+            if c >= 0 && (c as usize) < cells {
+                c as usize
+            } else {
+                c.rem_euclid(cells as isize) as usize
+            }
+        };
         let cell_of = |p: &[f64; 3]| {
-            let ix = ((p[0] / cx).floor() as isize).rem_euclid(nx as isize) as usize;
-            let iz = ((p[2] / cz).floor() as isize).rem_euclid(nz as isize) as usize;
+            let ix = column(p[0] / cx, nx);
+            let iz = column(p[2] / cz, nz);
             let iy = (((p[1] - y_min) / cell).floor() as usize).min(ny - 1);
             (ix, iy, iz)
         };
@@ -162,7 +173,7 @@ impl NeighbourList {
             fill[c] += 1;
         }
         // The slots: particles in cell order, ascending numbers within a cell.
-        let order = members.clone();
+        let order = members;
         let mut rank = vec![0u32; n];
         for (a, &i) in order.iter().enumerate() {
             rank[i as usize] = a as u32;
@@ -174,17 +185,25 @@ impl NeighbourList {
         let chunk = n.div_ceil(chunks.max(1)).max(1);
         let old = std::mem::take(self);
         let old_valid = old.offsets.len() == n + 1 && old.order.len() == n;
+        // Positions and radii by slot, so that a run of cells is one slice
+        // read in sequence (by particle number, each candidate was a
+        // scattered read). The positions are also the new reference.
+        let reference: Vec<[f64; 3]> = order.iter().map(|&i| positions[i as usize]).collect();
+        let slot_radius: Vec<f64> = order.iter().map(|&i| radii[i as usize]).collect();
         let rows: Vec<Rows> = order
             .par_chunks(chunk)
-            .map(|slots| {
+            .enumerate()
+            .map(|(c, slots)| {
                 let mut counts = Vec::with_capacity(slots.len());
                 let mut partners = Vec::new();
                 let mut history = Vec::new();
-                let mut row: Vec<u32> = Vec::with_capacity(64);
-                for &i in slots {
-                    let i = i as usize;
-                    row.clear();
-                    let p = positions[i];
+                // Candidates as (partner number << 32) | partner slot, so
+                // that sorting them sorts by number and keeps the slot.
+                let mut row: Vec<u64> = vec![0; 64];
+                for (k, &i) in slots.iter().enumerate() {
+                    let a = c * chunk + k;
+                    let p = reference[a];
+                    let radius_i = slot_radius[a];
                     let (ix, iy, iz) = cell_of(&p);
                     // The neighbour columns, wrapped by a compare: the integer
                     // `%` this replaced (27 a particle) cost about an eighth
@@ -193,23 +212,13 @@ impl NeighbourList {
                         let v = i + o;
                         if v >= cells { v - cells } else { v }
                     };
-                    let mut scan = |cells: std::ops::Range<usize>| {
-                        for &j in &members[start[cells.start]..start[cells.end]] {
-                            if (j as usize) <= i {
-                                continue;
-                            }
-                            let q = positions[j as usize];
-                            let dx = periodic(q[0] - p[0], geometry.side_x);
-                            let dy = q[1] - p[1];
-                            let dz = periodic(q[2] - p[2], geometry.side_z);
-                            let range = radii[i] + radii[j as usize] + geometry.reach;
-                            if dx * dx + dy * dy + dz * dz < range * range {
-                                row.push(j);
-                            }
-                        }
-                    };
-                    // Away from the x sides the three cells along x are
-                    // adjacent in `members`: one run instead of three.
+                    // The runs of cells to scan: away from the x sides the
+                    // three cells along x are adjacent in the slots, one run
+                    // instead of three. Listed first, then scanned in one
+                    // loop (a scan closure called per run was not inlined,
+                    // and its calls were half of a rebuild in a dilute cloud).
+                    let mut runs = [(0usize, 0usize); 27];
+                    let mut run_count = 0;
                     let x_run = nx >= 3 && ix >= 1 && ix + 1 < nx;
                     for dy in [-1isize, 0, 1] {
                         let jy = iy as isize + dy;
@@ -220,28 +229,54 @@ impl NeighbourList {
                             let jz = wrapped(iz, oz, nz);
                             if x_run {
                                 let first = index(ix - 1, jy as usize, jz);
-                                scan(first..first + 3);
+                                runs[run_count] = (start[first], start[first + 3]);
+                                run_count += 1;
                             } else {
                                 for &ox in &offsets_x {
                                     let c = index(wrapped(ix, ox, nx), jy as usize, jz);
-                                    scan(c..c + 1);
+                                    runs[run_count] = (start[c], start[c + 1]);
+                                    run_count += 1;
                                 }
                             }
                         }
                     }
+                    let candidates: usize = runs[..run_count].iter().map(|&(first, last)| last - first).sum();
+                    if row.len() < candidates {
+                        row.resize(candidates, 0);
+                    }
+                    // Branch-free: whether a candidate has the higher number
+                    // and is in range is a coin toss in a packing. Every
+                    // candidate is written; only the kept ones advance the end.
+                    let mut len = 0usize;
+                    for &(first, last) in &runs[..run_count] {
+                        for b in first..last {
+                            let j = order[b];
+                            let q = reference[b];
+                            let dx = periodic(q[0] - p[0], geometry.side_x);
+                            let dy = q[1] - p[1];
+                            let dz = periodic(q[2] - p[2], geometry.side_z);
+                            let range = radius_i + slot_radius[b] + geometry.reach;
+                            let keep = (j > i) & (dx * dx + dy * dy + dz * dz < range * range);
+                            row[len] = (u64::from(j) << 32) | b as u64;
+                            len += usize::from(keep);
+                        }
+                    }
+                    // No candidate comes twice: the cells scanned are
+                    // distinct (see `wrap_offsets`).
+                    let row = &mut row[..len];
                     row.sort_unstable();
-                    row.dedup();
                     // Carry the history of pairs that were listed before (both
                     // rows ascending in particle numbers).
                     let (old_start, old_end) = if old_valid {
-                        let a = old.rank[i] as usize;
+                        let a = old.rank[i as usize] as usize;
                         (old.offsets[a], old.offsets[a + 1])
                     } else {
                         (0, 0)
                     };
                     let old_partner = |k: usize| old.order[old.partners[k] as usize];
                     let mut k = old_start;
-                    for &j in &row {
+                    for &candidate in row.iter() {
+                        let j = (candidate >> 32) as u32;
                         while k < old_end && old_partner(k) < j {
                             k += 1;
                         }
@@ -250,10 +285,10 @@ impl NeighbourList {
                         } else {
                             [0.0; 3]
                         };
-                        partners.push(rank[j as usize]);
+                        partners.push(candidate as u32);
                         history.push(carried);
                     }
-                    counts.push(row.len());
+                    counts.push(len);
                 }
                 (counts, partners, history)
             })
@@ -307,7 +342,6 @@ impl NeighbourList {
         for (a, row) in offsets.windows(2).enumerate() {
             owners[row[0]..row[1]].fill(a as u32);
         }
-        let reference = order.iter().map(|&i| positions[i as usize]).collect();
         *self = NeighbourList {
             order,
             rank,
