@@ -1520,10 +1520,19 @@ struct Lanes {
 /// `0.5 * 0 / I^-1` is +0; so [`Lanes::advance`] may leave all that out.
 /// In a falling cloud every chunk is still: the spins' square roots and
 /// divisions, two of each a particle, were the pass's costliest lines.
+///
+/// The test ORs every lane's bits together instead of stopping at the
+/// first that turns: its early exits were a branch a word, and the test
+/// 2 % of the benchmark fall's samples.
 fn turning(s: &ChunkState, len: usize) -> bool {
-    (0..len).any(|lane| {
-        (0..3).any(|d| s.omega[d][lane].to_bits() != 0 || s.torque[d][lane] != 0.0) || s.rolling[lane] > 0.0
-    })
+    let mut any = 0u64;
+    for lane in 0..len {
+        for d in 0..3 {
+            any |= s.omega[d][lane].to_bits() | u64::from(s.torque[d][lane] != 0.0);
+        }
+        any |= u64::from(s.rolling[lane] > 0.0);
+    }
+    any != 0
 }
 
 impl Lanes {
