@@ -473,6 +473,59 @@ mod tests {
         }
     }
 
+    /// A box only two cells wide and one cell deep: the scan then visits
+    /// each column once (no partner twice, so a row needs no dedup) and
+    /// still finds exactly the minimum-image pairs an all-pairs search finds.
+    #[test]
+    fn a_box_of_few_cells_lists_each_pair_once() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let (side_x, side_z) = (1.5, 0.8);
+        let n = 80;
+        let radii: Vec<f64> = (0..n).map(|_| rng.random_range(0.1..0.3)).collect();
+        let positions: Vec<[f64; 3]> = (0..n)
+            .map(|_| {
+                [
+                    rng.random_range(0.0..side_x),
+                    rng.random_range(0.0..6.0),
+                    rng.random_range(0.0..side_z),
+                ]
+            })
+            .collect();
+        let geometry = Geometry {
+            side_x,
+            side_z,
+            reach: 0.1,
+            max_radius: 0.3,
+        };
+        let mut list = NeighbourList::default();
+        list.rebuild(&positions, &radii, &geometry, 2);
+        let mut listed = Vec::new();
+        for a in 0..n {
+            for pair in list.offsets[a]..list.offsets[a + 1] {
+                listed.push((list.order[a], list.order[list.partners[pair] as usize]));
+            }
+        }
+        let mut expected = Vec::new();
+        for i in 0..n {
+            for j in i + 1..n {
+                let (p, q) = (positions[i], positions[j]);
+                let dx = periodic(q[0] - p[0], side_x);
+                let dy = q[1] - p[1];
+                let dz = periodic(q[2] - p[2], side_z);
+                let range = radii[i] + radii[j] + geometry.reach;
+                if dx * dx + dy * dy + dz * dz < range * range {
+                    expected.push((i as u32, j as u32));
+                }
+            }
+        }
+        assert!(expected.len() > 100, "a dense enough test: {} pairs", expected.len());
+        let rows_sorted = listed.windows(2).all(|w| w[0].0 != w[1].0 || w[0].1 < w[1].1);
+        assert!(rows_sorted, "each row ascending in partner number, no partner twice");
+        listed.sort_unstable();
+        assert_eq!(listed, expected);
+    }
+
     #[test]
     fn minimum_image() {
         assert!((periodic(9.8, 10.0) - (-0.2)).abs() < 1e-12);
