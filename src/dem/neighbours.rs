@@ -408,25 +408,66 @@ mod tests {
         assert_eq!(list.builds, 2);
     }
 
+    /// `n` spheres of radii in `radii` placed at random in a box of the
+    /// given sides and height.
+    fn random_cloud(
+        seed: u64,
+        n: usize,
+        radii: std::ops::Range<f64>,
+        (side_x, height, side_z): (f64, f64, f64),
+    ) -> (Vec<[f64; 3]>, Vec<f64>) {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let radii: Vec<f64> = (0..n).map(|_| rng.random_range(radii.clone())).collect();
+        let positions = (0..n)
+            .map(|_| {
+                [
+                    rng.random_range(0.0..side_x),
+                    rng.random_range(0.0..height),
+                    rng.random_range(0.0..side_z),
+                ]
+            })
+            .collect();
+        (positions, radii)
+    }
+
+    /// The list's pairs as (row particle, partner particle), in row order.
+    fn listed_pairs(list: &NeighbourList) -> Vec<(u32, u32)> {
+        let mut listed = Vec::new();
+        for a in 0..list.order.len() {
+            for pair in list.offsets[a]..list.offsets[a + 1] {
+                listed.push((list.order[a], list.order[list.partners[pair] as usize]));
+            }
+        }
+        listed
+    }
+
+    /// Every pair i < j within range by minimum image, by brute force.
+    fn all_pairs(positions: &[[f64; 3]], radii: &[f64], geometry: &Geometry) -> Vec<(u32, u32)> {
+        let mut expected = Vec::new();
+        for i in 0..positions.len() {
+            for j in i + 1..positions.len() {
+                let (p, q) = (positions[i], positions[j]);
+                let dx = periodic(q[0] - p[0], geometry.side_x);
+                let dy = q[1] - p[1];
+                let dz = periodic(q[2] - p[2], geometry.side_z);
+                let range = radii[i] + radii[j] + geometry.reach;
+                if dx * dx + dy * dy + dz * dz < range * range {
+                    expected.push((i as u32, j as u32));
+                }
+            }
+        }
+        expected
+    }
+
     /// The cell search must find exactly the pairs within range that an
     /// all-pairs search finds, in the middle of the box and across its
     /// periodic sides, with unequal radii.
     #[test]
     fn the_list_holds_exactly_the_pairs_an_all_pairs_search_finds() {
-        use rand::{RngExt, SeedableRng};
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
         let (side_x, side_z) = (12.0, 9.0);
         let n = 900;
-        let radii: Vec<f64> = (0..n).map(|_| rng.random_range(0.15..0.3)).collect();
-        let positions: Vec<[f64; 3]> = (0..n)
-            .map(|_| {
-                [
-                    rng.random_range(0.0..side_x),
-                    rng.random_range(0.0..4.0),
-                    rng.random_range(0.0..side_z),
-                ]
-            })
-            .collect();
+        let (positions, radii) = random_cloud(5, n, 0.15..0.3, (side_x, 4.0, side_z));
         let geometry = Geometry {
             side_x,
             side_z,
@@ -435,28 +476,14 @@ mod tests {
         };
         let mut list = NeighbourList::default();
         list.rebuild(&positions, &radii, &geometry, 3);
-        let mut listed = Vec::new();
         for a in 0..n {
-            let i = list.order[a];
             for pair in list.offsets[a]..list.offsets[a + 1] {
-                listed.push((i, list.order[list.partners[pair] as usize]));
                 assert_eq!(list.owners[pair] as usize, a, "each pair names its row");
             }
         }
+        let mut listed = listed_pairs(&list);
         listed.sort_unstable();
-        let mut expected = Vec::new();
-        for i in 0..n {
-            for j in i + 1..n {
-                let (p, q) = (positions[i], positions[j]);
-                let dx = periodic(q[0] - p[0], side_x);
-                let dy = q[1] - p[1];
-                let dz = periodic(q[2] - p[2], side_z);
-                let range = radii[i] + radii[j] + geometry.reach;
-                if dx * dx + dy * dy + dz * dz < range * range {
-                    expected.push((i as u32, j as u32));
-                }
-            }
-        }
+        let expected = all_pairs(&positions, &radii, &geometry);
         assert!(expected.len() > 500, "a dense enough test: {} pairs", expected.len());
         assert_eq!(listed, expected);
         assert_eq!(list.owners.len(), list.partners.len());
@@ -478,20 +505,8 @@ mod tests {
     /// still finds exactly the minimum-image pairs an all-pairs search finds.
     #[test]
     fn a_box_of_few_cells_lists_each_pair_once() {
-        use rand::{RngExt, SeedableRng};
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
         let (side_x, side_z) = (1.5, 0.8);
-        let n = 80;
-        let radii: Vec<f64> = (0..n).map(|_| rng.random_range(0.1..0.3)).collect();
-        let positions: Vec<[f64; 3]> = (0..n)
-            .map(|_| {
-                [
-                    rng.random_range(0.0..side_x),
-                    rng.random_range(0.0..6.0),
-                    rng.random_range(0.0..side_z),
-                ]
-            })
-            .collect();
+        let (positions, radii) = random_cloud(11, 80, 0.1..0.3, (side_x, 6.0, side_z));
         let geometry = Geometry {
             side_x,
             side_z,
@@ -500,25 +515,8 @@ mod tests {
         };
         let mut list = NeighbourList::default();
         list.rebuild(&positions, &radii, &geometry, 2);
-        let mut listed = Vec::new();
-        for a in 0..n {
-            for pair in list.offsets[a]..list.offsets[a + 1] {
-                listed.push((list.order[a], list.order[list.partners[pair] as usize]));
-            }
-        }
-        let mut expected = Vec::new();
-        for i in 0..n {
-            for j in i + 1..n {
-                let (p, q) = (positions[i], positions[j]);
-                let dx = periodic(q[0] - p[0], side_x);
-                let dy = q[1] - p[1];
-                let dz = periodic(q[2] - p[2], side_z);
-                let range = radii[i] + radii[j] + geometry.reach;
-                if dx * dx + dy * dy + dz * dz < range * range {
-                    expected.push((i as u32, j as u32));
-                }
-            }
-        }
+        let mut listed = listed_pairs(&list);
+        let expected = all_pairs(&positions, &radii, &geometry);
         assert!(expected.len() > 100, "a dense enough test: {} pairs", expected.len());
         let rows_sorted = listed.windows(2).all(|w| w[0].0 != w[1].0 || w[0].1 < w[1].1);
         assert!(rows_sorted, "each row ascending in partner number, no partner twice");
