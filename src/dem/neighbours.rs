@@ -409,13 +409,20 @@ mod tests {
     }
 
     /// `n` spheres of radii in `radii` placed at random in a box of the
-    /// given sides and height.
+    /// given sides and height, and its geometry (pairs listed within 0.1
+    /// beyond contact).
     fn random_cloud(
         seed: u64,
         n: usize,
         radii: std::ops::Range<f64>,
         (side_x, height, side_z): (f64, f64, f64),
-    ) -> (Vec<[f64; 3]>, Vec<f64>) {
+    ) -> (Vec<[f64; 3]>, Vec<f64>, Geometry) {
+        let geometry = Geometry {
+            side_x,
+            side_z,
+            reach: 0.1,
+            max_radius: radii.end,
+        };
         use rand::{RngExt, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let radii: Vec<f64> = (0..n).map(|_| rng.random_range(radii.clone())).collect();
@@ -428,7 +435,7 @@ mod tests {
                 ]
             })
             .collect();
-        (positions, radii)
+        (positions, radii, geometry)
     }
 
     /// The list's pairs as (row particle, partner particle), in row order.
@@ -465,15 +472,8 @@ mod tests {
     /// periodic sides, with unequal radii.
     #[test]
     fn the_list_holds_exactly_the_pairs_an_all_pairs_search_finds() {
-        let (side_x, side_z) = (12.0, 9.0);
         let n = 900;
-        let (positions, radii) = random_cloud(5, n, 0.15..0.3, (side_x, 4.0, side_z));
-        let geometry = Geometry {
-            side_x,
-            side_z,
-            reach: 0.1,
-            max_radius: 0.3,
-        };
+        let (positions, radii, geometry) = random_cloud(5, n, 0.15..0.3, (12.0, 4.0, 9.0));
         let mut list = NeighbourList::default();
         list.rebuild(&positions, &radii, &geometry, 3);
         for a in 0..n {
@@ -505,14 +505,7 @@ mod tests {
     /// still finds exactly the minimum-image pairs an all-pairs search finds.
     #[test]
     fn a_box_of_few_cells_lists_each_pair_once() {
-        let (side_x, side_z) = (1.5, 0.8);
-        let (positions, radii) = random_cloud(11, 80, 0.1..0.3, (side_x, 6.0, side_z));
-        let geometry = Geometry {
-            side_x,
-            side_z,
-            reach: 0.1,
-            max_radius: 0.3,
-        };
+        let (positions, radii, geometry) = random_cloud(11, 80, 0.1..0.3, (1.5, 6.0, 0.8));
         let mut list = NeighbourList::default();
         list.rebuild(&positions, &radii, &geometry, 2);
         let mut listed = listed_pairs(&list);
