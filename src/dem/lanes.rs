@@ -125,15 +125,27 @@ pub(super) fn pair_contacts(input: &ContactInputs, law: &LawConstants, out: &mut
     }
     let dt = law.dt;
     let mu = law.sliding_friction;
+    // The law in three loops over the lanes, so that the two divisions
+    // needed only by some contacts (the spring cut back to its limit when
+    // sliding, and the force cut back to the Coulomb limit) are left out
+    // for a batch in which no lane needs them: the divider is the law's
+    // bottleneck. Each lane still performs the scalar law's operations.
+    let mut slip = [[0.0; LANES]; 3];
+    let mut xi = [[0.0; LANES]; 3];
+    let mut xi_max = [0.0; LANES];
+    let mut length = [0.0; LANES];
+    let mut normal_force = [0.0; LANES];
+    let mut overlap = [0.0; LANES];
+    let mut any_sliding = false;
     for l in 0..LANES {
         let NormalPart {
             n,
             rel,
             closing,
-            overlap,
-            normal_force,
+            overlap: overlap_l,
+            normal_force: normal_force_l,
         } = normal_part(input, l);
-        let slip = [
+        let slip_l = [
             rel[0] - closing * n[0],
             rel[1] - closing * n[1],
             rel[2] - closing * n[2],
@@ -150,38 +162,65 @@ pub(super) fn pair_contacts(input: &ContactInputs, law: &LawConstants, out: &mut
             select(rescaled, p[1] * rescale, p[1]),
             select(rescaled, p[2] * rescale, p[2]),
         ];
-        let xi = [p[0] + slip[0] * dt, p[1] + slip[1] * dt, p[2] + slip[2] * dt];
-        let xi_max = mu * law.tangent_ratio * overlap;
-        let length = (xi[0] * xi[0] + xi[1] * xi[1] + xi[2] * xi[2]).sqrt();
-        let sliding = length > xi_max;
-        let cut = xi_max / length;
-        let xi = [
-            select(sliding, xi[0] * cut, xi[0]),
-            select(sliding, xi[1] * cut, xi[1]),
-            select(sliding, xi[2] * cut, xi[2]),
-        ];
-        let length = length.min(xi_max);
+        let xi_l = [p[0] + slip_l[0] * dt, p[1] + slip_l[1] * dt, p[2] + slip_l[2] * dt];
+        let xi_max_l = mu * law.tangent_ratio * overlap_l;
+        let length_l = (xi_l[0] * xi_l[0] + xi_l[1] * xi_l[1] + xi_l[2] * xi_l[2]).sqrt();
+        any_sliding |= length_l > xi_max_l;
+        for k in 0..3 {
+            slip[k][l] = slip_l[k];
+            xi[k][l] = xi_l[k];
+        }
+        xi_max[l] = xi_max_l;
+        length[l] = length_l;
+        normal_force[l] = normal_force_l;
+        overlap[l] = overlap_l;
+    }
+    if any_sliding {
+        for l in 0..LANES {
+            let sliding = length[l] > xi_max[l];
+            let cut = xi_max[l] / length[l];
+            for row in xi.iter_mut() {
+                row[l] = select(sliding, row[l] * cut, row[l]);
+            }
+        }
+    }
+    let mut total = [0.0; LANES];
+    let mut limit = [0.0; LANES];
+    let mut any_capped = false;
+    for l in 0..LANES {
+        let xi_l = [xi[0][l], xi[1][l], xi[2][l]];
+        let length = length[l].min(xi_max[l]);
         let length = length.max(f64::MIN_POSITIVE);
-        let limit = mu * normal_force.abs();
-        let remaining = 1.0 - length / xi_max;
-        let magnitude = limit * (1.0 - remaining * remaining.sqrt());
+        let limit_l = mu * normal_force[l].abs();
+        let remaining = 1.0 - length / xi_max[l];
+        let magnitude = limit_l * (1.0 - remaining * remaining.sqrt());
         let factor = -magnitude / length;
-        let shear_stiffness = 8.0 * law.effective_shear_modulus_pa * (input.reduced_radius[l] * overlap).sqrt();
+        let shear_stiffness = 8.0 * law.effective_shear_modulus_pa * (input.reduced_radius[l] * overlap[l]).sqrt();
         let dashpot = law.damping_alpha * (2.0 / 3.0 * shear_stiffness * input.reduced_mass[l]).sqrt();
         let t = [
-            xi[0] * factor - dashpot * slip[0],
-            xi[1] * factor - dashpot * slip[1],
-            xi[2] * factor - dashpot * slip[2],
+            xi_l[0] * factor - dashpot * slip[0][l],
+            xi_l[1] * factor - dashpot * slip[1][l],
+            xi_l[2] * factor - dashpot * slip[2][l],
         ];
-        let total = (t[0] * t[0] + t[1] * t[1] + t[2] * t[2]).sqrt();
-        let capped = total > limit && total > 0.0;
-        let cap = limit / total;
+        let total_l = (t[0] * t[0] + t[1] * t[1] + t[2] * t[2]).sqrt();
         // No spring at all (xi_max <= 0): no tangential force.
-        let spring = xi_max > 0.0;
-        out.normal_force[l] = normal_force;
+        let spring = xi_max[l] > 0.0;
+        any_capped |= spring && total_l > limit_l && total_l > 0.0;
+        out.normal_force[l] = normal_force[l];
         for k in 0..3 {
-            out.history[k][l] = xi[k];
-            out.tangential[k][l] = select(spring, select(capped, t[k] * cap, t[k]), 0.0);
+            out.history[k][l] = xi_l[k];
+            out.tangential[k][l] = select(spring, t[k], 0.0);
+        }
+        total[l] = total_l;
+        limit[l] = limit_l;
+    }
+    if any_capped {
+        for l in 0..LANES {
+            let capped = xi_max[l] > 0.0 && total[l] > limit[l] && total[l] > 0.0;
+            let cap = limit[l] / total[l];
+            for row in out.tangential.iter_mut() {
+                row[l] = select(capped, row[l] * cap, row[l]);
+            }
         }
     }
 }
@@ -307,9 +346,15 @@ pub(super) mod tests {
             let constants = constants(0.8);
             let tangent_ratio = 1.17;
             let law = LawConstants::new(constants.dt_s, &material, &constants, tangent_ratio);
+            // Batches in which no lane slides (every fifth round: slow,
+            // with no or a small history) take the law's path without the
+            // sliding cut; the others have sliding lanes. Both are counted.
+            let (mut batches_sticking, mut batches_sliding) = (0, 0);
             for round in 0..400 {
+                let all_stick = round % 5 == 4;
                 let mut input = ContactInputs::default();
                 let mut expected = Vec::new();
+                let mut any_slides = false;
                 for lane in 0..LANES {
                     let (ri, rj) = (rng.random_range(1e-6..1e-5), rng.random_range(1e-6..1e-5));
                     let (mi, mj) = (rng.random_range(1e-14..1e-11), rng.random_range(1e-14..1e-11));
@@ -321,13 +366,13 @@ pub(super) mod tests {
                     );
                     let normal = unit(&mut rng);
                     let overlap = rng.random_range(1e-10..1e-7);
-                    let speed = [1e-6, 1e-3, 1.0][round % 3];
+                    let speed = if all_stick { 1e-6 } else { [1e-6, 1e-3, 1.0][round % 3] };
                     let vi = unit(&mut rng).map(|c| c * speed);
                     let vj = unit(&mut rng).map(|c| c * speed * rng.random_range(0.0..1.0));
                     let wi = unit(&mut rng).map(|c| c * speed / ri);
                     let wj = unit(&mut rng).map(|c| c * speed / rj);
                     // Histories: none, small (sticking), large (sliding), off-plane.
-                    let history = match (round + lane) % 4 {
+                    let history = match if all_stick { lane % 2 } else { (round + lane) % 4 } {
                         0 => [0.0; 3],
                         1 => unit(&mut rng).map(|c| c * 1e-12),
                         2 => unit(&mut rng).map(|c| c * 1e-6),
@@ -347,6 +392,10 @@ pub(super) mod tests {
                         &constants,
                         tangent_ratio,
                     );
+                    // A sliding spring ends at its limit, xi_max.
+                    let xi_max = friction * tangent_ratio * overlap;
+                    let length = scalar_history.iter().map(|c| c * c).sum::<f64>().sqrt();
+                    any_slides |= friction > 0.0 && length >= xi_max * (1.0 - 1e-9);
                     expected.push((force, scalar_history));
                     for k in 0..3 {
                         input.velocity_difference[k][lane] = vi[k] - vj[k];
@@ -373,6 +422,17 @@ pub(super) mod tests {
                         );
                     }
                 }
+                if friction > 0.0 {
+                    if any_slides {
+                        batches_sliding += 1;
+                    } else {
+                        batches_sticking += 1;
+                    }
+                }
+            }
+            if friction > 0.0 {
+                assert!(batches_sticking > 0, "no batch without a sliding lane was tested");
+                assert!(batches_sliding > 0, "no batch with a sliding lane was tested");
             }
         }
     }
