@@ -130,6 +130,9 @@ pub(super) fn pair_contacts(input: &ContactInputs, law: &LawConstants, out: &mut
     // sliding, and the force cut back to the Coulomb limit) are left out
     // for a batch in which no lane needs them: the divider is the law's
     // bottleneck. Each lane still performs the scalar law's operations.
+    // The later loops compare again instead of keeping each lane's answer
+    // in an array of bools: kept, the bed ran about 4 % slower (interleaved,
+    // both orders), the masks going through memory.
     let mut slip = [[0.0; LANES]; 3];
     let mut xi = [[0.0; LANES]; 3];
     let mut xi_max = [0.0; LANES];
