@@ -22,7 +22,7 @@ use crate::units;
 #[derive(Debug, Clone, Subcommand)]
 pub enum DemCommand {
     /// Form a packing under a field and write it to a folder.
-    Run(DemRunArgs),
+    Run(Box<DemRunArgs>),
 }
 
 /// Field shapes on the command line.
@@ -103,9 +103,51 @@ pub struct DemRunArgs {
     /// Time step as a fraction of the Rayleigh time.
     #[arg(long)]
     pub time_step_fraction: Option<f64>,
-    /// Leave out the image force.
-    #[arg(long)]
+    /// Leave out the image force (the same as --image-force off).
+    #[arg(long, conflicts_with = "image_force")]
     pub no_image_force: bool,
+    /// Include the image force (Eq. 3.5): on or off.
+    #[arg(long, value_name = "ON|OFF", value_parser = clap::builder::BoolishValueParser::new())]
+    pub image_force: Option<bool>,
+    /// A quarter of the field at each corner of the box (Chapter 4): on or off.
+    #[arg(long, value_name = "ON|OFF", value_parser = clap::builder::BoolishValueParser::new())]
+    pub corner_quarters: Option<bool>,
+    /// Weakest field anywhere, as a fraction of the peak field (stands for the far field).
+    #[arg(long)]
+    pub floor_fraction: Option<f64>,
+    /// Solid density, e.g. 2500kg/m3.
+    #[arg(long, value_parser = positive(units::DENSITY), allow_hyphen_values = true)]
+    pub density: Option<f64>,
+    /// Poisson's ratio.
+    #[arg(long, allow_hyphen_values = true)]
+    pub poisson_ratio: Option<f64>,
+    /// Minimum separation h_min of the van der Waals force, e.g. 1nm.
+    #[arg(long, value_parser = positive(units::LENGTH), allow_hyphen_values = true)]
+    pub min_separation: Option<f64>,
+    /// Van der Waals cut-off: where the force has fallen to this fraction of its value at h_min.
+    #[arg(long)]
+    pub vdw_cutoff_fraction: Option<f64>,
+    /// Dielectric constant of the particles (Pauthenier charge).
+    #[arg(long)]
+    pub dielectric_constant: Option<f64>,
+    /// Verlet skin as a fraction of the median diameter.
+    #[arg(long)]
+    pub skin_fraction: Option<f64>,
+    /// Settled when the fastest particle stays below this fraction of the characteristic impact speed ...
+    #[arg(long)]
+    pub settle_speed_fraction: Option<f64>,
+    /// ... for this many steps, with every particle in the packing.
+    #[arg(long)]
+    pub settle_steps: Option<u64>,
+    /// Simulated-time cap as a multiple of the top particle's free-fall time (the run then ends as not settled).
+    #[arg(long)]
+    pub max_time_factor: Option<f64>,
+    /// An overlap beyond this fraction of the smaller radius stops the run as unstable.
+    #[arg(long)]
+    pub max_overlap_fraction: Option<f64>,
+    /// The scene's short name (kept in run.toml).
+    #[arg(long)]
+    pub name: Option<String>,
     /// Start from these particles (CSV with header x,y,z,radius in metres,
     /// y normal to the plate; extra columns ignored) at rest, instead of a
     /// random arrangement.
@@ -164,6 +206,28 @@ impl DemRunArgs {
         set(&mut scene.box_side_diameters, self.box_side);
         set(&mut scene.initial_solid_fraction, self.solid_fraction);
         set(&mut scene.run.time_step_fraction, self.time_step_fraction);
+        set(&mut scene.field.floor_fraction, self.floor_fraction);
+        set(&mut scene.material.density_kg_per_m3, self.density);
+        set(&mut scene.material.poisson_ratio, self.poisson_ratio);
+        set(&mut scene.material.minimum_separation_m, self.min_separation);
+        set(&mut scene.material.vdw_cutoff_fraction, self.vdw_cutoff_fraction);
+        set(&mut scene.material.dielectric_constant, self.dielectric_constant);
+        set(&mut scene.run.skin_fraction, self.skin_fraction);
+        set(&mut scene.run.settle_speed_fraction, self.settle_speed_fraction);
+        set(&mut scene.run.max_time_factor, self.max_time_factor);
+        set(&mut scene.run.max_overlap_fraction, self.max_overlap_fraction);
+        if let Some(steps) = self.settle_steps {
+            scene.run.settle_steps = steps;
+        }
+        if let Some(on) = self.image_force {
+            scene.field.image_force = on;
+        }
+        if let Some(on) = self.corner_quarters {
+            scene.field.corner_quarters = on;
+        }
+        if let Some(name) = &self.name {
+            scene.name = name.clone();
+        }
         if let Some(shape) = self.field_shape {
             scene.field.shape = match shape {
                 ShapeChoice::Uniform => FieldShape::Uniform,
@@ -470,4 +534,167 @@ fn run_one(args: &DemRunArgs, out: &mut impl Write) -> anyhow::Result<Outcome> {
         "settled" | "steps-done" => Outcome::Complete,
         _ => Outcome::Partial,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+    use std::collections::BTreeMap;
+
+    #[derive(Parser)]
+    struct Wrapper {
+        #[command(flatten)]
+        args: DemRunArgs,
+    }
+
+    /// A scene as its TOML keys (`material.hamaker_j`, ...) and values.
+    fn keys(scene: &DemScene) -> BTreeMap<String, toml::Value> {
+        fn walk(prefix: &str, value: &toml::Value, out: &mut BTreeMap<String, toml::Value>) {
+            match value {
+                toml::Value::Table(table) => {
+                    for (key, inner) in table {
+                        let name = if prefix.is_empty() {
+                            key.clone()
+                        } else {
+                            format!("{prefix}.{key}")
+                        };
+                        walk(&name, inner, out);
+                    }
+                }
+                leaf => {
+                    out.insert(prefix.to_string(), leaf.clone());
+                }
+            }
+        }
+        let mut out = BTreeMap::new();
+        walk("", &toml::Value::try_from(scene).expect("a scene serialises"), &mut out);
+        out
+    }
+
+    fn same(a: &toml::Value, b: &toml::Value) -> bool {
+        match (a.as_float(), b.as_float()) {
+            (Some(x), Some(y)) => (x - y).abs() <= 1e-12 * x.abs().max(y.abs()),
+            _ => a == b,
+        }
+    }
+
+    /// The issue asks that every scene value can be set from the command
+    /// line. Each flag below sets one TOML key of the scene to a value
+    /// unlike its default; the scene must hold exactly those values, and
+    /// the keys set must be all the scene's keys, so a scene value added
+    /// without a flag fails here.
+    #[test]
+    fn every_scene_value_can_be_set_from_the_command_line() {
+        use toml::Value::{Boolean, Float, Integer, String as Text};
+        let cases: Vec<(&str, &str, &str, toml::Value)> = vec![
+            ("--name", "cli-scene", "name", Text("cli-scene".into())),
+            ("--particles", "1234", "particles", Integer(1234)),
+            ("--diameter", "20um", "sizes.diameter_m", Float(20e-6)),
+            ("--density", "2.0g/cm3", "material.density_kg_per_m3", Float(2000.0)),
+            ("--youngs-modulus", "2e7", "material.youngs_modulus_pa", Float(2e7)),
+            ("--poisson-ratio", "0.25", "material.poisson_ratio", Float(0.25)),
+            ("--sliding-friction", "0.3", "material.sliding_friction", Float(0.3)),
+            ("--rolling-friction", "0.01", "material.rolling_friction", Float(0.01)),
+            ("--restitution", "0.7", "material.restitution", Float(0.7)),
+            ("--hamaker", "1e-19", "material.hamaker_j", Float(1e-19)),
+            (
+                "--min-separation",
+                "0.4nm",
+                "material.minimum_separation_m",
+                Float(0.4e-9),
+            ),
+            (
+                "--vdw-cutoff-fraction",
+                "0.02",
+                "material.vdw_cutoff_fraction",
+                Float(0.02),
+            ),
+            ("--dielectric-constant", "4", "material.dielectric_constant", Float(4.0)),
+            ("--box-side", "12", "box_side_diameters", Float(12.0)),
+            ("--solid-fraction", "0.05", "initial_solid_fraction", Float(0.05)),
+            ("--seed", "7", "seed", Integer(7)),
+            ("--field", "3kV/cm", "field.field_v_per_m", Float(3e5)),
+            ("--field-shape", "elliptical", "field.shape", Text("elliptical".into())),
+            ("--arrangement", "0.4", "field.arrangement_k", Float(0.4)),
+            ("--aspect", "3", "field.aspect_ratio", Float(3.0)),
+            ("--corner-quarters", "off", "field.corner_quarters", Boolean(false)),
+            ("--floor-fraction", "0.1", "field.floor_fraction", Float(0.1)),
+            ("--image-force", "off", "field.image_force", Boolean(false)),
+            ("--time-step-fraction", "0.1", "run.time_step_fraction", Float(0.1)),
+            ("--skin-fraction", "0.2", "run.skin_fraction", Float(0.2)),
+            (
+                "--settle-speed-fraction",
+                "0.01",
+                "run.settle_speed_fraction",
+                Float(0.01),
+            ),
+            ("--settle-steps", "500", "run.settle_steps", Integer(500)),
+            ("--max-time-factor", "10", "run.max_time_factor", Float(10.0)),
+            ("--max-overlap-fraction", "0.3", "run.max_overlap_fraction", Float(0.3)),
+        ];
+        let mut argv = vec!["dem-run", "--out", "unused"];
+        for (flag, value, _, _) in &cases {
+            argv.extend([*flag, *value]);
+        }
+        let scene = Wrapper::try_parse_from(&argv)
+            .expect("the flags parse")
+            .args
+            .scene()
+            .expect("the scene is valid");
+        let (default, got) = (keys(&DemScene::default()), keys(&scene));
+        for (flag, value, key, expected) in &cases {
+            let before = default.get(*key).unwrap_or_else(|| panic!("{key} is not a scene key"));
+            assert!(
+                !same(before, expected),
+                "{flag} {value} must differ from the default of {key}"
+            );
+            assert!(same(&got[*key], expected), "{flag} {value} gave {key} = {}", got[*key]);
+        }
+        let set: Vec<&str> = cases.iter().map(|c| c.2).collect();
+        // `sizes.kind` follows --gsd (below).
+        let unset: Vec<&String> = default
+            .keys()
+            .filter(|k| k.as_str() != "sizes.kind" && !set.contains(&k.as_str()))
+            .collect();
+        assert!(unset.is_empty(), "scene keys without a command-line flag: {unset:?}");
+
+        // A log-normal distribution: --gsd with the median from --diameter.
+        let lognormal = Wrapper::try_parse_from(["dem-run", "--out", "x", "--diameter", "5um", "--gsd", "1.6"])
+            .expect("the flags parse")
+            .args
+            .scene()
+            .expect("the scene is valid");
+        let got = keys(&lognormal);
+        assert_eq!(got["sizes.kind"], Text("log-normal".into()));
+        assert!(same(&got["sizes.median_m"], &Float(5e-6)));
+        assert!(same(&got["sizes.geometric_std"], &Float(1.6)));
+        // The image force can be switched back on over a preset's off.
+        let on = Wrapper::try_parse_from([
+            "dem-run",
+            "--out",
+            "x",
+            "--image-force",
+            "on",
+            "--skin-fraction",
+            "0.05",
+        ])
+        .expect("the flags parse")
+        .args
+        .scene()
+        .expect("the scene is valid");
+        assert!(on.field.image_force);
+    }
+
+    /// A run-control value out of range is refused with its key and value.
+    #[test]
+    fn a_bad_run_control_value_names_its_key() {
+        let error = Wrapper::try_parse_from(["dem-run", "--out", "x", "--skin-fraction", "2"])
+            .expect("the flags parse")
+            .args
+            .scene()
+            .expect_err("a skin of two diameters is refused");
+        let text = format!("{error:#}");
+        assert!(text.contains("run.skin_fraction") && text.contains('2'), "{text}");
+    }
 }

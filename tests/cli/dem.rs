@@ -163,6 +163,11 @@ fn bad_dem_inputs_are_refused_with_one_sentence() {
             &["dem", "run", "--time-step-fraction", "2", "--out", "x"],
             "run.time_step_fraction is 2",
         ),
+        (&["dem", "run", "--density", "-5kg/m3", "--out", "x"], "'-5kg/m3'"),
+        (
+            &["dem", "run", "--skin-fraction", "1.5", "--out", "x"],
+            "run.skin_fraction is 1.5",
+        ),
         (&["dem", "run", "--out", "taken"], "exists already"),
         (
             &["dem", "run", "--initial", "bad.csv", "--out", "x"],
