@@ -320,6 +320,8 @@ pub struct Executed {
     pub history: Vec<HistorySample>,
     /// Wall time of the stepping [s].
     pub wall_s: f64,
+    /// Where that wall time went.
+    pub timing: crate::dem::StepTiming,
     /// Worker threads.
     pub threads: usize,
 }
@@ -345,9 +347,11 @@ pub fn execute(
             None => Simulation::new(scene.clone())?,
         };
         let mut history = Vec::new();
+        let before = sim.timing();
         let start = Instant::now();
         let result = sim.run(steps, 2000, cancel, progress, &mut history);
         let wall_s = start.elapsed().as_secs_f64();
+        let timing = sim.timing().since(&before);
         let (status, error) = match result {
             Ok(status) => (status.name().to_string(), None),
             Err(DemError::Unstable { .. }) | Err(DemError::TimeStepTooLarge { .. }) => {
@@ -361,6 +365,7 @@ pub fn execute(
             error,
             history,
             wall_s,
+            timing,
             threads,
         })
     })
@@ -410,6 +415,7 @@ pub fn to_stored(id: &str, run: &Executed) -> (store::Manifest, store::RunFiles)
         particle_steps_per_second: particles as f64 * sim.steps as f64 / run.wall_s.max(1e-9),
         threads: run.threads,
         neighbour_builds: sim.neighbours.builds,
+        timing: Some(run.timing),
         measurement_error,
         measurements,
         files: Default::default(),

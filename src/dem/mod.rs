@@ -353,6 +353,41 @@ pub struct Simulation {
     /// Consecutive steps at rest (run control).
     calm_steps: u64,
     chunks: usize,
+    timing: StepTiming,
+}
+
+/// Where a simulation's wall time went, for speed work and for the run's
+/// record (see [`Simulation::timing`]). The passes are summed over the
+/// worker threads (worker-seconds); the rest is one thread's.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct StepTiming {
+    /// Building the neighbour list (every build, the first included) [s].
+    pub neighbour_build_s: f64,
+    /// Handing the state to the workers and back around each segment
+    /// between builds [s].
+    pub segment_setup_s: f64,
+    /// The pair pass, summed over the workers [worker-s].
+    pub pair_pass_worker_s: f64,
+    /// The particle pass (gather, plate, field, kicks, drift) and run
+    /// control, summed over the workers [worker-s].
+    pub particle_pass_worker_s: f64,
+    /// Waiting at the barriers for the slowest worker, summed over the
+    /// workers [worker-s]: the cost of an uneven split.
+    pub barrier_wait_worker_s: f64,
+}
+
+impl StepTiming {
+    /// The time spent since `earlier` was taken from the same simulation.
+    pub fn since(&self, earlier: &StepTiming) -> StepTiming {
+        StepTiming {
+            neighbour_build_s: self.neighbour_build_s - earlier.neighbour_build_s,
+            segment_setup_s: self.segment_setup_s - earlier.segment_setup_s,
+            pair_pass_worker_s: self.pair_pass_worker_s - earlier.pair_pass_worker_s,
+            particle_pass_worker_s: self.particle_pass_worker_s - earlier.particle_pass_worker_s,
+            barrier_wait_worker_s: self.barrier_wait_worker_s - earlier.barrier_wait_worker_s,
+        }
+    }
 }
 
 impl Simulation {
@@ -504,15 +539,24 @@ impl Simulation {
             initial_kinetic_j: 0.0,
             calm_steps: 0,
             chunks,
+            timing: StepTiming::default(),
         };
+        let build = std::time::Instant::now();
         simulation.neighbours.rebuild(
             &simulation.particles.position,
             &simulation.particles.radius,
             &geometry,
             chunks,
         );
+        simulation.timing.neighbour_build_s += build.elapsed().as_secs_f64();
         simulation.advance(team::Goal::Initial, None)?;
         Ok(simulation)
+    }
+
+    /// Where the wall time of every step so far went (and the first
+    /// neighbour list's build).
+    pub fn timing(&self) -> StepTiming {
+        self.timing
     }
 
     /// The time step [s].
@@ -557,6 +601,7 @@ impl Simulation {
             deposited: self.deposited,
         };
         loop {
+            let setup = std::time::Instant::now();
             let threads = self.team_size();
             let n = self.particles.len();
             let order = &self.neighbours.order;
@@ -605,7 +650,8 @@ impl Simulation {
                 list_stale: self.neighbours.reference.len() != n,
                 threads,
             };
-            let (end, after) = team::run_segment(
+            self.timing.segment_setup_s += setup.elapsed().as_secs_f64();
+            let (end, after, times) = team::run_segment(
                 shared,
                 owns,
                 start,
@@ -618,6 +664,10 @@ impl Simulation {
                 }),
             );
             clock = after;
+            let handback = std::time::Instant::now();
+            self.timing.pair_pass_worker_s += times.pair_ns as f64 * 1e-9;
+            self.timing.particle_pass_worker_s += times.particle_ns as f64 * 1e-9;
+            self.timing.barrier_wait_worker_s += times.wait_ns as f64 * 1e-9;
             let order = &self.neighbours.order;
             kinematics.store_into(order, &mut p.position, &mut p.velocity, &mut p.omega);
             slotted.scatter(order, p);
@@ -628,14 +678,17 @@ impl Simulation {
             self.kinetic_energy_j = clock.kinetic_energy_j;
             self.max_speed_m_per_s = clock.max_speed_m_per_s;
             self.deposited = clock.deposited;
+            self.timing.segment_setup_s += handback.elapsed().as_secs_f64();
             match end {
                 team::End::Rebuild => {
+                    let build = std::time::Instant::now();
                     self.neighbours.rebuild(
                         &self.particles.position,
                         &self.particles.radius,
                         &self.geometry,
                         self.chunks,
                     );
+                    self.timing.neighbour_build_s += build.elapsed().as_secs_f64();
                     start = team::Start::Forces;
                 }
                 team::End::Done(status) => return Ok(status),

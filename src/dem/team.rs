@@ -428,6 +428,36 @@ pub(super) struct Clock {
     pub deposited: usize,
 }
 
+/// Where the workers' time went in a segment, summed over the workers
+/// [ns]. Measured at the phase boundaries (five clock reads a step, about
+/// 0.1 us against 40-400 us a step at N = 3500); no bit of a run depends on it.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub(super) struct PhaseTimes {
+    /// The pair pass (forces of the listed pairs).
+    pub pair_ns: u64,
+    /// The particle pass (gather, plate, field, kicks, drift) and run control.
+    pub particle_ns: u64,
+    /// Waiting at the barriers for the slowest worker.
+    pub wait_ns: u64,
+}
+
+impl PhaseTimes {
+    fn add(&mut self, other: &PhaseTimes) {
+        self.pair_ns += other.pair_ns;
+        self.particle_ns += other.particle_ns;
+        self.wait_ns += other.wait_ns;
+    }
+}
+
+/// The nanoseconds since `mark`, moving `mark` to now.
+#[inline]
+fn lap(mark: &mut std::time::Instant) -> u64 {
+    let now = std::time::Instant::now();
+    let ns = now.duration_since(*mark).as_nanos() as u64;
+    *mark = now;
+    ns
+}
+
 /// How a segment ended.
 #[derive(Debug, Clone, PartialEq)]
 pub(super) enum End {
@@ -521,7 +551,7 @@ pub(super) fn run_segment(
     goal: Goal,
     clock: Clock,
     reporter: Option<Reporter<'_>>,
-) -> (End, Clock) {
+) -> (End, Clock, PhaseTimes) {
     let threads = team.threads.max(1);
     let tangent_ratio = (2.0 - team.material.poisson_ratio) / (2.0 * (1.0 - team.material.poisson_ratio));
     let blocks = PAIR_BLOCKS * threads;
@@ -541,7 +571,7 @@ pub(super) fn run_segment(
     };
     let mut owns = owns.into_iter();
     let Some(first) = owns.next() else {
-        return (End::Done(None), clock);
+        return (End::Done(None), clock, PhaseTimes::default());
     };
     if threads == 1 {
         return worker(&shared, 0, first, start, goal, clock, reporter);
@@ -557,7 +587,7 @@ pub(super) fn run_segment(
                 })
             })
             .collect();
-        let result = {
+        let mut result = {
             let _abandon = AbandonOnPanic(&shared.barrier);
             worker(shared, 0, first, start, goal, clock, reporter)
         };
@@ -566,6 +596,7 @@ pub(super) fn run_segment(
             // reaching here means each finished; its end equals worker 0's.
             let other = handle.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic));
             debug_assert_eq!(other.0, result.0);
+            result.2.add(&other.2);
         }
         result
     })
@@ -582,15 +613,17 @@ fn worker(
     goal: Goal,
     clock: Clock,
     reporter: Option<Reporter<'_>>,
-) -> (End, Clock) {
+) -> (End, Clock, PhaseTimes) {
     let mut states = vec![ChunkState::default(); own.range.len().div_ceil(CHUNK)];
     let mut passed = false;
-    let result = steps(
+    let mut times = PhaseTimes::default();
+    let (end, clock) = steps(
         shared,
         me,
         &mut own,
         &mut states,
         &mut passed,
+        &mut times,
         start,
         goal,
         clock,
@@ -605,7 +638,7 @@ fn worker(
             own.contacts[k] = state.contacts[lane];
         }
     }
-    result
+    (end, clock, times)
 }
 
 /// The steps of [`worker`]; `passed` is set once a particle pass has
@@ -617,6 +650,7 @@ fn steps(
     own: &mut Own<'_>,
     states: &mut [ChunkState],
     passed: &mut bool,
+    times: &mut PhaseTimes,
     start: Start,
     goal: Goal,
     mut clock: Clock,
@@ -642,11 +676,14 @@ fn steps(
         shared.tangent_ratio,
     );
     let mut batch = Batch::default();
+    let mut mark = std::time::Instant::now();
     loop {
         if at == Start::Drift {
             let moved = kick_and_drift(shared, own);
             store_f64(&shared.slots[me].moved_sq, moved);
+            times.particle_ns += lap(&mut mark);
             shared.barrier.wait();
+            times.wait_ns += lap(&mut mark);
             let moved = shared.slots.iter().map(|s| load_f64(&s.moved_sq)).fold(0.0, f64::max);
             if moved > 0.25 * skin * skin || team.list_stale {
                 return (End::Rebuild, clock);
@@ -673,7 +710,9 @@ fn steps(
                 slot[1].store(particle as u64, RELAXED);
             }
         }
+        times.pair_ns += lap(&mut mark);
         shared.barrier.wait();
+        times.wait_ns += lap(&mut mark);
         // Nobody claims again before the next pass's barrier.
         shared.pair_next[me].0.store(0, RELAXED);
         let (ratio, particle) = worst(
@@ -698,7 +737,9 @@ fn steps(
         slot.wall_worst_particle.store(stats.wall_worst.1 as u64, RELAXED);
         slot.bad.store(stats.bad.map_or(0, |b| b as u64 + 1), RELAXED);
         store_f64(&slot.moved_sq, stats.moved_sq);
+        times.particle_ns += lap(&mut mark);
         shared.barrier.wait();
+        times.wait_ns += lap(&mut mark);
         if drift_ahead {
             drifted = true;
         }
@@ -791,7 +832,9 @@ fn steps(
                 });
                 shared.cancelled.store(r.cancel.load(RELAXED), RELAXED);
             }
+            times.particle_ns += lap(&mut mark);
             shared.barrier.wait();
+            times.wait_ns += lap(&mut mark);
             if shared.cancelled.load(RELAXED) {
                 finish!(End::Done(Some(RunStatus::Cancelled)));
             }
@@ -808,6 +851,7 @@ fn steps(
                 }
             }
         }
+        times.particle_ns += lap(&mut mark);
         // Step n + 1 goes on; its drift is done if it was drifted ahead.
         if drifted {
             let moved = shared.slots.iter().map(|s| load_f64(&s.moved_sq)).fold(0.0, f64::max);

@@ -522,6 +522,52 @@ fn the_kinetic_energy_is_summed_in_an_order_no_split_changes() {
     assert_eq!(one, kinetic_history(3));
 }
 
+/// The run's record of its cost: every phase is measured, and together
+/// they account for the wall time (each worker's passes and waits fill the
+/// segments; builds and hand-overs lie between them), without counting
+/// anything twice.
+#[test]
+fn the_timing_accounts_for_the_wall_time_of_a_run() {
+    let threads = 2;
+    let (timing, wall_s, builds) = on_small_scene(threads, |sim| {
+        let before = sim.timing();
+        let start = std::time::Instant::now();
+        sim.run(Some(3000), 500, &AtomicBool::new(false), &mut |_| {}, &mut Vec::new())
+            .unwrap();
+        (
+            sim.timing().since(&before),
+            start.elapsed().as_secs_f64(),
+            sim.neighbours.builds,
+        )
+    });
+    assert!(builds > 1, "the run crossed list rebuilds");
+    let StepTiming {
+        neighbour_build_s,
+        segment_setup_s,
+        pair_pass_worker_s,
+        particle_pass_worker_s,
+        barrier_wait_worker_s,
+    } = timing;
+    // One thread's seconds against the wall; the passes' worker-seconds
+    // against the workers' wall.
+    let workers_wall_s = threads as f64 * wall_s;
+    for (name, value, limit) in [
+        ("neighbour build", neighbour_build_s, wall_s),
+        ("segment set-up", segment_setup_s, wall_s),
+        ("pair pass", pair_pass_worker_s, workers_wall_s),
+        ("particle pass", particle_pass_worker_s, workers_wall_s),
+    ] {
+        assert!(value > 0.0 && value < limit, "{name}: {value} s against {limit} s");
+    }
+    assert!(barrier_wait_worker_s >= 0.0);
+    let per_worker = (pair_pass_worker_s + particle_pass_worker_s + barrier_wait_worker_s) / threads as f64;
+    let accounted = neighbour_build_s + segment_setup_s + per_worker;
+    assert!(
+        accounted <= 1.01 * wall_s && accounted >= 0.5 * wall_s,
+        "the parts add to {accounted} s of a {wall_s} s run"
+    );
+}
+
 #[test]
 fn a_cancelled_run_leaves_the_state_of_its_last_full_step() {
     // The run has already drifted step 3001 when it sees the flag at its

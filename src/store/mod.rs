@@ -116,6 +116,10 @@ pub struct Manifest {
     /// Neighbour-list builds.
     #[serde(default)]
     pub neighbour_builds: u64,
+    /// Where the stepping's wall time went (dustcake runs; runs stored
+    /// before it was recorded have none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub timing: Option<crate::dem::StepTiming>,
     /// Why there are no measurements, if there are none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub measurement_error: Option<String>,
@@ -163,6 +167,7 @@ impl Manifest {
             particle_steps_per_second: 0.0,
             threads: 0,
             neighbour_builds: 0,
+            timing: None,
             measurement_error: None,
             measurements: None,
             files: BTreeMap::new(),

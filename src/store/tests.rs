@@ -27,6 +27,7 @@ fn manifest(id: &str, status: &str) -> Manifest {
         particle_steps_per_second: 200.0,
         threads: 1,
         neighbour_builds: 1,
+        timing: None,
         measurement_error: None,
         measurements: Some(Measurements {
             diameter_m: 1e-5,

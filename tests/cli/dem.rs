@@ -55,6 +55,18 @@ fn a_fixed_step_run_writes_the_documented_folder() {
     assert!(rel(record["box_z_m"].as_float().unwrap(), 1.5e-4) < 1e-12);
     assert!(record["code_version"].as_str().is_some() && record["wall_time_s"].as_float().is_some());
     assert_eq!(record["scene"]["particles"].as_integer(), Some(80));
+    // Where the wall time went: each phase in seconds (passes summed over the workers).
+    for key in [
+        "neighbour_build_s",
+        "segment_setup_s",
+        "pair_pass_worker_s",
+        "particle_pass_worker_s",
+        "barrier_wait_worker_s",
+    ] {
+        let value = record["timing"][key].as_float().unwrap_or(-1.0);
+        assert!(value >= 0.0, "timing.{key} = {value}");
+    }
+    assert!(record["timing"]["particle_pass_worker_s"].as_float().unwrap() > 0.0);
     let particles = read_gz(&run.join("particles.csv.gz"));
     assert_eq!(particles.lines().next(), Some("id,x,y,z,radius,vx,vy,vz"));
     assert_eq!(particles.lines().count(), 81);
