@@ -118,181 +118,138 @@ impl NeighbourList {
     /// Rebuilds the list (and the slot order), keeping the history of
     /// surviving pairs. `positions` and `radii` are by particle number.
     pub fn rebuild(&mut self, positions: &[[f64; 3]], radii: &[f64], geometry: &Geometry, chunks: usize) {
+        let plan = Plan::new(positions, radii, geometry);
         let n = positions.len();
-        let cell = 2.0 * geometry.max_radius + geometry.reach;
-        let nx = ((geometry.side_x / cell).floor() as usize).max(1);
-        let nz = ((geometry.side_z / cell).floor() as usize).max(1);
-        let (cx, cz) = (geometry.side_x / nx as f64, geometry.side_z / nz as f64);
-        let y_max = positions.iter().map(|p| p[1]).fold(0.0f64, f64::max);
-        let y_min = positions.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min).min(0.0);
-        let ny = (((y_max - y_min) / cell).floor() as usize + 1).max(1);
-        // A wrapped coordinate's column is in range; `rem_euclid` (an
-        // integer division, two a particle and twice a rebuild) only for one
-        // outside the box.
-        let column = |t: f64, cells: usize| {
-            let c = t.floor() as isize;
-            if c >= 0 && (c as usize) < cells {
-                c as usize
-            } else {
-                c.rem_euclid(cells as isize) as usize
-            }
-        };
-        let cell_of = |p: &[f64; 3]| {
-            let ix = column(p[0] / cx, nx);
-            let iz = column(p[2] / cz, nz);
-            let iy = (((p[1] - y_min) / cell).floor() as usize).min(ny - 1);
-            (ix, iy, iz)
-        };
-        // Cells by z slab, then height, then x: the workers' slot ranges are
-        // then slabs of z (periodic), each with its share of the bed and of
-        // the cloud above it. By height first, the first worker had the
-        // plate and the bed and the second the still cloud, and waited for
-        // the first at every barrier (17 % of the benchmark fall at
-        // N = 3500). x stays innermost for the scan's runs of three cells.
-        let index = |ix: usize, iy: usize, iz: usize| (iz * ny + iy) * nx + ix;
-        // Counting sort of particles into cells.
-        let cells = nx * ny * nz;
-        let mut start = vec![0usize; cells + 1];
-        let particle_cell: Vec<usize> = positions
-            .iter()
-            .map(|p| {
-                let (ix, iy, iz) = cell_of(p);
-                index(ix, iy, iz)
-            })
-            .collect();
-        for &c in &particle_cell {
-            start[c + 1] += 1;
-        }
-        for c in 0..cells {
-            start[c + 1] += start[c];
-        }
-        let mut fill = start.clone();
-        let mut members = vec![0u32; n];
-        for (i, &c) in particle_cell.iter().enumerate() {
-            members[fill[c]] = i as u32;
-            fill[c] += 1;
-        }
-        // The slots: particles in cell order, ascending numbers within a cell.
-        let order = members;
-        let mut rank = vec![0u32; n];
-        for (a, &i) in order.iter().enumerate() {
-            rank[i as usize] = a as u32;
-        }
-        // Neighbour cells (with periodic wrap in x and z; no duplicates when
-        // a side holds fewer than three cells).
-        let offsets_x: Vec<usize> = wrap_offsets(nx);
-        let offsets_z: Vec<usize> = wrap_offsets(nz);
         let chunk = n.div_ceil(chunks.max(1)).max(1);
-        let old = std::mem::take(self);
-        let old_valid = old.offsets.len() == n + 1 && old.order.len() == n;
-        // Positions and radii by slot, so that a run of cells is one slice
-        // read in sequence (by particle number, each candidate was a
-        // scattered read). The positions are also the new reference.
-        let reference: Vec<[f64; 3]> = order.iter().map(|&i| positions[i as usize]).collect();
-        let slot_radius: Vec<f64> = order.iter().map(|&i| radii[i as usize]).collect();
-        let rows: Vec<Rows> = order
-            .par_chunks(chunk)
-            .enumerate()
-            .map(|(c, slots)| {
-                let mut counts = Vec::with_capacity(slots.len());
-                let mut partners = Vec::new();
-                let mut history = Vec::new();
-                // Candidates as (partner number << 32) | partner slot, so
-                // that sorting them sorts by number and keeps the slot.
-                let mut row: Vec<u64> = vec![0; 64];
-                for (k, &i) in slots.iter().enumerate() {
-                    let a = c * chunk + k;
-                    let p = reference[a];
-                    let radius_i = slot_radius[a];
-                    let (ix, iy, iz) = cell_of(&p);
-                    // The neighbour columns, wrapped by a compare: the integer
-                    // `%` this replaced (27 a particle) cost about an eighth
-                    // of a rebuild on the benchmark fall.
-                    let wrapped = |i: usize, o: usize, cells: usize| {
-                        let v = i + o;
-                        if v >= cells { v - cells } else { v }
-                    };
-                    // The runs of cells to scan: away from the x sides the
-                    // three cells along x are adjacent in the slots, one run
-                    // instead of three. Listed first, then scanned in one
-                    // loop (a scan closure called per run was not inlined,
-                    // and its calls were half of a rebuild in a dilute cloud).
-                    let mut runs = [(0usize, 0usize); 27];
-                    let mut run_count = 0;
-                    let x_run = nx >= 3 && ix >= 1 && ix + 1 < nx;
-                    for dy in [-1isize, 0, 1] {
-                        let jy = iy as isize + dy;
-                        if jy < 0 || jy >= ny as isize {
-                            continue;
-                        }
-                        for &oz in &offsets_z {
-                            let jz = wrapped(iz, oz, nz);
-                            if x_run {
-                                let first = index(ix - 1, jy as usize, jz);
-                                runs[run_count] = (start[first], start[first + 3]);
-                                run_count += 1;
-                            } else {
-                                for &ox in &offsets_x {
-                                    let c = index(wrapped(ix, ox, nx), jy as usize, jz);
-                                    runs[run_count] = (start[c], start[c + 1]);
-                                    run_count += 1;
-                                }
-                            }
-                        }
-                    }
-                    let candidates: usize = runs[..run_count].iter().map(|&(first, last)| last - first).sum();
-                    if row.len() < candidates {
-                        row.resize(candidates, 0);
-                    }
-                    // Branch-free: whether a candidate has the higher number
-                    // and is in range is a coin toss in a packing. Every
-                    // candidate is written; only the kept ones advance the end.
-                    let mut len = 0usize;
-                    for &(first, last) in &runs[..run_count] {
-                        for b in first..last {
-                            let j = order[b];
-                            let q = reference[b];
-                            let dx = periodic(q[0] - p[0], geometry.side_x);
-                            let dy = q[1] - p[1];
-                            let dz = periodic(q[2] - p[2], geometry.side_z);
-                            let range = radius_i + slot_radius[b] + geometry.reach;
-                            let keep = (j > i) & (dx * dx + dy * dy + dz * dz < range * range);
-                            row[len] = (u64::from(j) << 32) | b as u64;
-                            len += usize::from(keep);
-                        }
-                    }
-                    // No candidate comes twice: the cells scanned are
-                    // distinct (see `wrap_offsets`).
-                    let row = &mut row[..len];
-                    row.sort_unstable();
-                    // Carry the history of pairs that were listed before (both
-                    // rows ascending in particle numbers).
-                    let (old_start, old_end) = if old_valid {
-                        let a = old.rank[i as usize] as usize;
-                        (old.offsets[a], old.offsets[a + 1])
-                    } else {
-                        (0, 0)
-                    };
-                    let old_partner = |k: usize| old.order[old.partners[k] as usize];
-                    let mut k = old_start;
-                    for &candidate in row.iter() {
-                        let j = (candidate >> 32) as u32;
-                        while k < old_end && old_partner(k) < j {
-                            k += 1;
-                        }
-                        let carried = if k < old_end && old_partner(k) == j {
-                            old.history[k]
-                        } else {
-                            [0.0; 3]
-                        };
-                        partners.push(candidate as u32);
-                        history.push(carried);
-                    }
-                    counts.push(len);
-                }
-                (counts, partners, history)
-            })
+        let pieces: Vec<std::ops::Range<usize>> = (0..n.div_ceil(chunk))
+            .map(|c| c * chunk..((c + 1) * chunk).min(n))
             .collect();
+        let rows: Vec<Rows> = pieces
+            .into_par_iter()
+            .map(|slots| self.rows(&plan, slots, |pair| self.history[pair]))
+            .collect();
+        self.finish(plan, rows);
+    }
+
+    /// The rows of the new slots `slots` of a build by `plan`, carrying each
+    /// surviving pair's history from this (the old) list: `history(pair)`
+    /// is the old pair's history (its stored value, or the live one of a
+    /// segment that is ending). The rows of consecutive slot ranges, handed
+    /// to [`NeighbourList::finish`] in order, make the whole list whatever
+    /// the split.
+    pub fn rows(&self, plan: &Plan, slots: std::ops::Range<usize>, history: impl Fn(usize) -> [f64; 3]) -> Rows {
+        let old = self;
+        let n = plan.order.len();
+        let old_valid = old.offsets.len() == n + 1 && old.order.len() == n;
+        let (order, reference, slot_radius, start) = (&plan.order, &plan.reference, &plan.slot_radius, &plan.start);
+        let (nx, ny, nz) = (plan.nx, plan.ny, plan.nz);
+        let geometry = &plan.geometry;
+        let mut counts = Vec::with_capacity(slots.len());
+        let mut partners = Vec::new();
+        let mut carried_history = Vec::new();
+        // Candidates as (partner number << 32) | partner slot, so
+        // that sorting them sorts by number and keeps the slot.
+        let mut row: Vec<u64> = vec![0; 64];
+        for a in slots {
+            let i = order[a];
+            let p = reference[a];
+            let radius_i = slot_radius[a];
+            let (ix, iy, iz) = plan.cell_of(&p);
+            // The neighbour columns, wrapped by a compare: the integer
+            // `%` this replaced (27 a particle) cost about an eighth
+            // of a rebuild on the benchmark fall.
+            let wrapped = |i: usize, o: usize, cells: usize| {
+                let v = i + o;
+                if v >= cells { v - cells } else { v }
+            };
+            // The runs of cells to scan: away from the x sides the
+            // three cells along x are adjacent in the slots, one run
+            // instead of three. Listed first, then scanned in one
+            // loop (a scan closure called per run was not inlined,
+            // and its calls were half of a rebuild in a dilute cloud).
+            let mut runs = [(0usize, 0usize); 27];
+            let mut run_count = 0;
+            let x_run = nx >= 3 && ix >= 1 && ix + 1 < nx;
+            for dy in [-1isize, 0, 1] {
+                let jy = iy as isize + dy;
+                if jy < 0 || jy >= ny as isize {
+                    continue;
+                }
+                for &oz in &plan.offsets_z {
+                    let jz = wrapped(iz, oz, nz);
+                    if x_run {
+                        let first = plan.index(ix - 1, jy as usize, jz);
+                        runs[run_count] = (start[first], start[first + 3]);
+                        run_count += 1;
+                    } else {
+                        for &ox in &plan.offsets_x {
+                            let c = plan.index(wrapped(ix, ox, nx), jy as usize, jz);
+                            runs[run_count] = (start[c], start[c + 1]);
+                            run_count += 1;
+                        }
+                    }
+                }
+            }
+            let candidates: usize = runs[..run_count].iter().map(|&(first, last)| last - first).sum();
+            if row.len() < candidates {
+                row.resize(candidates, 0);
+            }
+            // Branch-free: whether a candidate has the higher number
+            // and is in range is a coin toss in a packing. Every
+            // candidate is written; only the kept ones advance the end.
+            let mut len = 0usize;
+            for &(first, last) in &runs[..run_count] {
+                for b in first..last {
+                    let j = order[b];
+                    let q = reference[b];
+                    let dx = periodic(q[0] - p[0], geometry.side_x);
+                    let dy = q[1] - p[1];
+                    let dz = periodic(q[2] - p[2], geometry.side_z);
+                    let range = radius_i + slot_radius[b] + geometry.reach;
+                    let keep = (j > i) & (dx * dx + dy * dy + dz * dz < range * range);
+                    row[len] = (u64::from(j) << 32) | b as u64;
+                    len += usize::from(keep);
+                }
+            }
+            // No candidate comes twice: the cells scanned are
+            // distinct (see `wrap_offsets`).
+            let row = &mut row[..len];
+            row.sort_unstable();
+            // Carry the history of pairs that were listed before (both
+            // rows ascending in particle numbers).
+            let (old_start, old_end) = if old_valid {
+                let a = old.rank[i as usize] as usize;
+                (old.offsets[a], old.offsets[a + 1])
+            } else {
+                (0, 0)
+            };
+            let old_partner = |k: usize| old.order[old.partners[k] as usize];
+            let mut k = old_start;
+            for &candidate in row.iter() {
+                let j = (candidate >> 32) as u32;
+                while k < old_end && old_partner(k) < j {
+                    k += 1;
+                }
+                let carried = if k < old_end && old_partner(k) == j {
+                    history(k)
+                } else {
+                    [0.0; 3]
+                };
+                partners.push(candidate as u32);
+                carried_history.push(carried);
+            }
+            counts.push(len);
+        }
+        (counts, partners, carried_history)
+    }
+
+    /// Replaces this list by the one `plan` and its `rows` (of consecutive
+    /// slot ranges, in order, covering every slot) make.
+    pub fn finish(&mut self, plan: Plan, rows: Vec<Rows>) {
+        let n = plan.order.len();
+        let Plan {
+            order, rank, reference, ..
+        } = plan;
         let mut offsets = Vec::with_capacity(n + 1);
         offsets.push(0);
         let mut partners = Vec::new();
@@ -305,6 +262,7 @@ impl NeighbourList {
             partners.extend(p);
             history.extend(h);
         }
+        assert_eq!(offsets.len(), n + 1, "the rows cover every slot");
         // The transpose, by a counting sort of the partners over the rows in
         // ascending particle number (stable, so each slot's pairs as
         // partner are sorted by the row owner's number).
@@ -354,13 +312,148 @@ impl NeighbourList {
             by_partner,
             gather_offsets,
             gather,
-            builds: old.builds + 1,
+            builds: self.builds + 1,
         };
     }
 }
 
+/// The first part of a build: the cell grid, the particles sorted into it
+/// (the new slot order) and their positions and radii by slot.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    geometry: Geometry,
+    cell: f64,
+    nx: usize,
+    ny: usize,
+    nz: usize,
+    cx: f64,
+    cz: f64,
+    y_min: f64,
+    /// The first slot of each cell (and one past the last).
+    start: Vec<usize>,
+    /// The particle in each new slot: cell order, ascending numbers within a cell.
+    order: Vec<u32>,
+    /// The new slot of each particle.
+    rank: Vec<u32>,
+    /// Positions by new slot (the new list's reference).
+    reference: Vec<[f64; 3]>,
+    slot_radius: Vec<f64>,
+    offsets_x: Vec<usize>,
+    offsets_z: Vec<usize>,
+}
+
+impl Plan {
+    /// The grid for `positions` and `radii` (by particle number).
+    pub fn new(positions: &[[f64; 3]], radii: &[f64], geometry: &Geometry) -> Plan {
+        let n = positions.len();
+        let cell = 2.0 * geometry.max_radius + geometry.reach;
+        let nx = ((geometry.side_x / cell).floor() as usize).max(1);
+        let nz = ((geometry.side_z / cell).floor() as usize).max(1);
+        let (cx, cz) = (geometry.side_x / nx as f64, geometry.side_z / nz as f64);
+        let y_max = positions.iter().map(|p| p[1]).fold(0.0f64, f64::max);
+        let y_min = positions.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min).min(0.0);
+        let ny = (((y_max - y_min) / cell).floor() as usize + 1).max(1);
+        let mut plan = Plan {
+            geometry: *geometry,
+            cell,
+            nx,
+            ny,
+            nz,
+            cx,
+            cz,
+            y_min,
+            start: Vec::new(),
+            order: Vec::new(),
+            rank: Vec::new(),
+            reference: Vec::new(),
+            slot_radius: Vec::new(),
+            offsets_x: wrap_offsets(nx),
+            offsets_z: wrap_offsets(nz),
+        };
+        // Counting sort of particles into cells.
+        let cells = nx * ny * nz;
+        let mut start = vec![0usize; cells + 1];
+        let particle_cell: Vec<usize> = positions
+            .iter()
+            .map(|p| {
+                let (ix, iy, iz) = plan.cell_of(p);
+                plan.index(ix, iy, iz)
+            })
+            .collect();
+        for &c in &particle_cell {
+            start[c + 1] += 1;
+        }
+        for c in 0..cells {
+            start[c + 1] += start[c];
+        }
+        let mut fill = start.clone();
+        let mut members = vec![0u32; n];
+        for (i, &c) in particle_cell.iter().enumerate() {
+            members[fill[c]] = i as u32;
+            fill[c] += 1;
+        }
+        // The slots: particles in cell order, ascending numbers within a cell.
+        let order = members;
+        let mut rank = vec![0u32; n];
+        for (a, &i) in order.iter().enumerate() {
+            rank[i as usize] = a as u32;
+        }
+        // Positions and radii by slot, so that a run of cells is one slice
+        // read in sequence (by particle number, each candidate was a
+        // scattered read). The positions are also the new reference.
+        plan.reference = order.iter().map(|&i| positions[i as usize]).collect();
+        plan.slot_radius = order.iter().map(|&i| radii[i as usize]).collect();
+        plan.start = start;
+        plan.order = order;
+        plan.rank = rank;
+        plan
+    }
+
+    /// Particles in the plan.
+    pub fn len(&self) -> usize {
+        self.order.len()
+    }
+
+    /// Whether it has none.
+    pub fn is_empty(&self) -> bool {
+        self.order.is_empty()
+    }
+
+    /// A wrapped coordinate's column is in range; `rem_euclid` (an
+    /// integer division, two a particle and twice a rebuild) only for one
+    /// outside the box.
+    #[inline]
+    fn column(t: f64, cells: usize) -> usize {
+        let c = t.floor() as isize;
+        if c >= 0 && (c as usize) < cells {
+            c as usize
+        } else {
+            c.rem_euclid(cells as isize) as usize
+        }
+    }
+
+    #[inline]
+    fn cell_of(&self, p: &[f64; 3]) -> (usize, usize, usize) {
+        let ix = Plan::column(p[0] / self.cx, self.nx);
+        let iz = Plan::column(p[2] / self.cz, self.nz);
+        let iy = (((p[1] - self.y_min) / self.cell).floor() as usize).min(self.ny - 1);
+        (ix, iy, iz)
+    }
+
+    /// Cells by z slab, then height, then x: the workers' slot ranges are
+    /// then slabs of z (periodic), each with its share of the bed and of
+    /// the cloud above it. By height first, the first worker had the
+    /// plate and the bed and the second the still cloud, and waited for
+    /// the first at every barrier (17 % of the benchmark fall at
+    /// N = 3500). x stays innermost for the scan's runs of three cells.
+    #[inline]
+    fn index(&self, ix: usize, iy: usize, iz: usize) -> usize {
+        (iz * self.ny + iy) * self.nx + ix
+    }
+}
+
 /// One chunk's rows: pair counts per particle, partners, histories.
-type Rows = (Vec<usize>, Vec<u32>, Vec<[f64; 3]>);
+pub type Rows = (Vec<usize>, Vec<u32>, Vec<[f64; 3]>);
 
 fn wrap_offsets(cells: usize) -> Vec<usize> {
     match cells {
