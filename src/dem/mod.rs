@@ -651,6 +651,7 @@ impl Simulation {
                 threads,
             };
             self.timing.segment_setup_s += setup.elapsed().as_secs_f64();
+            let prebuild = team::Prebuild::new(self.geometry, threads);
             let (end, after, times) = team::run_segment(
                 shared,
                 owns,
@@ -662,12 +663,14 @@ impl Simulation {
                     progress: &mut *r.progress,
                     history: &mut *r.history,
                 }),
+                Some(&prebuild),
             );
             clock = after;
             let handback = std::time::Instant::now();
             self.timing.pair_pass_worker_s += times.pair_ns as f64 * 1e-9;
             self.timing.particle_pass_worker_s += times.particle_ns as f64 * 1e-9;
             self.timing.barrier_wait_worker_s += times.wait_ns as f64 * 1e-9;
+            self.timing.neighbour_build_s += times.build_ns as f64 * 1e-9;
             let order = &self.neighbours.order;
             kinematics.store_into(order, &mut p.position, &mut p.velocity, &mut p.omega);
             slotted.scatter(order, p);
@@ -682,12 +685,15 @@ impl Simulation {
             match end {
                 team::End::Rebuild => {
                     let build = std::time::Instant::now();
-                    self.neighbours.rebuild(
-                        &self.particles.position,
-                        &self.particles.radius,
-                        &self.geometry,
-                        self.chunks,
-                    );
+                    match prebuild.take() {
+                        Some((plan, rows)) => self.neighbours.finish(plan, rows),
+                        None => self.neighbours.rebuild(
+                            &self.particles.position,
+                            &self.particles.radius,
+                            &self.geometry,
+                            self.chunks,
+                        ),
+                    }
                     self.timing.neighbour_build_s += build.elapsed().as_secs_f64();
                     start = team::Start::Forces;
                 }

@@ -501,6 +501,65 @@ mod tests {
         assert_eq!(list.builds, 2);
     }
 
+    /// A build in parts, as a team does it at the end of a segment (the
+    /// plan, the rows of uneven slot ranges with the histories looked up
+    /// through a closure, then the finish), makes the same list as one
+    /// build, field by field, histories carried included.
+    #[test]
+    fn a_build_in_parts_makes_the_list_of_one_build() {
+        let (positions, radii, geometry) = random_cloud(7, 600, 0.2..0.5, (8.0, 12.0, 8.0));
+        let mut old = NeighbourList::default();
+        old.rebuild(&positions, &radii, &geometry, 2);
+        // Give every old pair a distinct history to carry.
+        for (k, h) in old.history.iter_mut().enumerate() {
+            *h = [k as f64 + 0.25, -(k as f64), 1e-3 * k as f64];
+        }
+        let moved: Vec<[f64; 3]> = positions
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let shift = 0.03 * ((i % 7) as f64 - 3.0);
+                [
+                    (p[0] + shift).rem_euclid(8.0),
+                    p[1] + 0.5 * shift,
+                    (p[2] - shift).rem_euclid(8.0),
+                ]
+            })
+            .collect();
+        let mut whole = old.clone();
+        whole.rebuild(&moved, &radii, &geometry, 1);
+        let plan = Plan::new(&moved, &radii, &geometry);
+        let n = plan.len();
+        let rows = [0..37, 37..38, 38..400, 400..n]
+            .into_iter()
+            .map(|slots| old.rows(&plan, slots, |pair| old.history[pair]))
+            .collect();
+        let mut parts = old.clone();
+        parts.finish(plan, rows);
+        let bits = |h: &[[f64; 3]]| h.iter().map(|v| v.map(f64::to_bits)).collect::<Vec<_>>();
+        assert!(
+            whole.partners.len() > 300,
+            "a list with many pairs: {}",
+            whole.partners.len()
+        );
+        assert!(
+            whole.history.iter().filter(|h| h[0] != 0.0).count() > 150,
+            "many histories carried"
+        );
+        assert_eq!(parts.order, whole.order);
+        assert_eq!(parts.rank, whole.rank);
+        assert_eq!(parts.offsets, whole.offsets);
+        assert_eq!(parts.partners, whole.partners);
+        assert_eq!(parts.owners, whole.owners);
+        assert_eq!(bits(&parts.history), bits(&whole.history));
+        assert_eq!(bits(&parts.reference), bits(&whole.reference));
+        assert_eq!(parts.partner_offsets, whole.partner_offsets);
+        assert_eq!(parts.by_partner, whole.by_partner);
+        assert_eq!(parts.gather_offsets, whole.gather_offsets);
+        assert_eq!(parts.gather, whole.gather);
+        assert_eq!(parts.builds, whole.builds);
+    }
+
     /// `n` spheres of radii in `radii` placed at random in a box of the
     /// given sides and height, and its geometry (pairs listed within 0.1
     /// beyond contact).

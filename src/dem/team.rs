@@ -25,7 +25,7 @@ use std::ops::Range;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 
 use super::lanes;
-use super::neighbours::{AS_PARTNER, NeighbourList, periodic, wrap};
+use super::neighbours::{AS_PARTNER, Geometry, NeighbourList, Plan, Rows, periodic, wrap};
 use super::{
     Constants, DemError, FieldSpec, HistorySample, Material, Progress, RunStatus, add, cross, dot, forces, kick,
     kick_linear, local_field, scale, sub,
@@ -439,6 +439,8 @@ pub(super) struct PhaseTimes {
     pub particle_ns: u64,
     /// Waiting at the barriers for the slowest worker.
     pub wait_ns: u64,
+    /// The list build begun as the segment ended (worker 0's wall time).
+    pub build_ns: u64,
 }
 
 impl PhaseTimes {
@@ -446,6 +448,7 @@ impl PhaseTimes {
         self.pair_ns += other.pair_ns;
         self.particle_ns += other.particle_ns;
         self.wait_ns += other.wait_ns;
+        self.build_ns += other.build_ns;
     }
 }
 
@@ -456,6 +459,83 @@ fn lap(mark: &mut std::time::Instant) -> u64 {
     let ns = now.duration_since(*mark).as_nanos() as u64;
     *mark = now;
     ns
+}
+
+/// The neighbour-list build a team begins when its segment ends for a
+/// rebuild (see [`prebuild`]): the plan and each worker's rows, for
+/// [`NeighbourList::finish`].
+pub(super) struct Prebuild {
+    geometry: Geometry,
+    plan: std::sync::OnceLock<Plan>,
+    rows: Vec<std::sync::Mutex<Option<Rows>>>,
+}
+
+impl Prebuild {
+    pub(super) fn new(geometry: Geometry, threads: usize) -> Prebuild {
+        Prebuild {
+            geometry,
+            plan: std::sync::OnceLock::new(),
+            rows: (0..threads.max(1)).map(|_| std::sync::Mutex::new(None)).collect(),
+        }
+    }
+
+    /// The plan and the rows, if the team built them all.
+    pub(super) fn take(self) -> Option<(Plan, Vec<Rows>)> {
+        let plan = self.plan.into_inner()?;
+        let rows: Option<Vec<Rows>> = self
+            .rows
+            .into_iter()
+            .map(|slot| slot.into_inner().ok().flatten())
+            .collect();
+        Some((plan, rows?))
+    }
+}
+
+/// Builds the next neighbour list's rows on the team, as its segment ends
+/// for a rebuild: worker 0 sorts the particles into the new cells, and each
+/// worker then builds the rows of its share of the new slots, with the
+/// histories the pairs hold now. Done after the segment, on the threads of
+/// the next (spawned anew) or on rayon's, the rows did not get faster with a
+/// second thread: waking a sleeping thread on this project's virtual
+/// machines takes 0.1-0.2 ms, as long as the half it would build. The list
+/// is the one a build after the segment makes, slot for slot.
+fn prebuild(shared: &Shared<'_>, me: usize, times: &mut PhaseTimes) {
+    let team = &shared.team;
+    let Some(pre) = shared.prebuild else {
+        return;
+    };
+    // A list that does not know every particle is built afresh after the
+    // segment (every worker sees the same flag).
+    if team.list_stale || pre.rows.len() != shared.ranges.len() {
+        return;
+    }
+    let began = std::time::Instant::now();
+    let n = team.radius.len();
+    if me == 0 {
+        let mut positions = vec![[0.0; 3]; n];
+        let mut radii = vec![0.0; n];
+        for (slot, &i) in team.list.order.iter().enumerate() {
+            positions[i as usize] = team.kinematics.position(slot);
+            radii[i as usize] = team.radius[slot];
+        }
+        // Only worker 0 sets it, once a segment.
+        let _ = pre.plan.set(Plan::new(&positions, &radii, &pre.geometry));
+    }
+    shared.barrier.wait();
+    if let Some(plan) = pre.plan.get() {
+        let chunk = n.div_ceil(pre.rows.len()).max(1);
+        let slots = (me * chunk).min(n)..((me + 1) * chunk).min(n);
+        let records = team.pairs;
+        let rows = team
+            .list
+            .rows(plan, slots, |pair| records.history(pair, records.touched_before(pair)));
+        if let Ok(mut slot) = pre.rows[me].lock() {
+            *slot = Some(rows);
+        }
+    }
+    if me == 0 {
+        times.build_ns += began.elapsed().as_nanos() as u64;
+    }
 }
 
 /// How a segment ended.
@@ -535,6 +615,8 @@ struct Shared<'a> {
     /// block order so the result does not depend on who did which block.
     block_worst: Vec<[AtomicU64; 2]>,
     cancelled: AtomicBool,
+    /// Where to begin the next list build if the segment ends for one.
+    prebuild: Option<&'a Prebuild>,
     tangent_ratio: f64,
     /// Each group's kinetic energy, summed over the groups in slot order by
     /// every worker (so the total does not depend on the split).
@@ -551,6 +633,7 @@ pub(super) fn run_segment(
     goal: Goal,
     clock: Clock,
     reporter: Option<Reporter<'_>>,
+    prebuild: Option<&Prebuild>,
 ) -> (End, Clock, PhaseTimes) {
     let threads = team.threads.max(1);
     let tangent_ratio = (2.0 - team.material.poisson_ratio) / (2.0 * (1.0 - team.material.poisson_ratio));
@@ -566,6 +649,7 @@ pub(super) fn run_segment(
         ranges,
         block_worst: (0..blocks).map(|_| [AtomicU64::new(0), AtomicU64::new(0)]).collect(),
         cancelled: AtomicBool::new(false),
+        prebuild,
         tangent_ratio,
         group_kinetic: (0..groups).map(|_| AtomicU64::new(0)).collect(),
     };
@@ -686,6 +770,7 @@ fn steps(
             times.wait_ns += lap(&mut mark);
             let moved = shared.slots.iter().map(|s| load_f64(&s.moved_sq)).fold(0.0, f64::max);
             if moved > 0.25 * skin * skin || team.list_stale {
+                prebuild(shared, me, times);
                 return (End::Rebuild, clock);
             }
         }
@@ -856,6 +941,7 @@ fn steps(
         if drifted {
             let moved = shared.slots.iter().map(|s| load_f64(&s.moved_sq)).fold(0.0, f64::max);
             if moved > 0.25 * skin * skin || team.list_stale {
+                prebuild(shared, me, times);
                 return (End::Rebuild, clock);
             }
             at = Start::Forces;
