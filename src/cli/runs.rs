@@ -273,6 +273,17 @@ fn show(args: &ShowArgs, out: &mut impl Write) -> anyhow::Result<Outcome> {
                     m.steps, m.time_step_s, m.simulated_time_s, m.wall_time_s, m.threads, m.particle_steps_per_second
                 )?;
             }
+            if let Some(t) = &m.timing {
+                writeln!(
+                    out,
+                    "time went to         list builds {:.2} s, hand-overs {:.2} s; pair pass {:.2}, particle pass {:.2}, barrier waits {:.2} worker-s",
+                    t.neighbour_build_s,
+                    t.segment_setup_s,
+                    t.pair_pass_worker_s,
+                    t.particle_pass_worker_s,
+                    t.barrier_wait_worker_s
+                )?;
+            }
             match &m.measurements {
                 None => writeln!(
                     out,

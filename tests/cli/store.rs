@@ -62,7 +62,7 @@ fn a_sweep_stores_runs_that_list_verify_rerun_identically_and_resume() {
     assert!(rerun.contains("identical"), "{rerun}");
     let shown = dustcake_in(Some(dir.path()), &["runs", "show", "t-d10um-E1e6-s1", "--data", "runs"]).ok();
     assert!(
-        shown.contains("sigma_eff / sigma_m") && shown.contains("cake depth"),
+        shown.contains("sigma_eff / sigma_m") && shown.contains("cake depth") && shown.contains("list builds"),
         "{shown}"
     );
     // The same preset with another scene under the same ids is refused, not mixed in.
