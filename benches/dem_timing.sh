@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Where the DEM's wall time goes on the benchmark scene: runs the fall and the
-# bed at N (default 3500) on 1 and 2 threads and prints each run's [timing]
+# Where the DEM's wall time goes on the benchmark scene: runs the free flight,
+# the fall and the bed at N (default 3500) on 1 and 2 threads and prints each run's [timing]
 # (run.toml) beside its wall time. Needs the inputs benches/dem_vs_liggghts.sh
 # prepares in target/dem-bench, and a release build.
 #   bash benches/dem_timing.sh > data/bench/dem-timing.txt
@@ -12,9 +12,11 @@ DATA=$HERE/target/dem-bench
 echo "# dustcake $("$BIN" --version | awk '{print $2}') ($(git -C "$HERE" rev-parse --short HEAD)), $(date -u +%Y-%m-%dT%H:%MZ), $(nproc) cores"
 echo "# bash benches/dem_timing.sh; benchmark scene, van der Waals off; passes and waits in worker-seconds"
 printf '%-5s %6s %7s %3s %8s %12s %8s %8s %8s %8s %8s\n' phase N steps thr wall_s p-steps/s build_s setup_s pair_ws part_ws wait_ws
-for phase in fall bed; do
+# `free` is the fall's first 6000 steps: pure free flight, nothing has reached the plate yet.
+for phase in free fall bed; do
   initial=$DATA/bed_n$N.csv; steps=10000
   [ "$phase" = fall ] && { initial=$DATA/init_n$N.csv; steps=50000; }
+  [ "$phase" = free ] && { initial=$DATA/init_n$N.csv; steps=6000; }
   for threads in 1 2; do
     dir=$(mktemp -d); rmdir "$dir"
     "$BIN" dem run --preset "$HERE/presets/bench/liggghts-scene.toml" --particles "$N" --box-side "$L" \
