@@ -239,7 +239,7 @@ pub fn run(args: &AnalyzeArgs, out: &mut impl Write) -> anyhow::Result<Outcome> 
     // Eq. 4.7 needs the run's material and field: run folders only.
     let force_ratio = scene.as_ref().map(|s| {
         let m = &s.material;
-        let cutoff = crate::dem::forces::vdw_cutoff(m.minimum_separation_m, m.vdw_cutoff_fraction);
+        let cutoff = crate::dem::vdw_cutoff_gap(s);
         let ratios = packing.force_ratio(
             m.hamaker_j,
             m.minimum_separation_m,

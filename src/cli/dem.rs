@@ -127,6 +127,9 @@ pub struct DemRunArgs {
     /// Van der Waals cut-off: where the force has fallen to this fraction of its value at h_min.
     #[arg(long)]
     pub vdw_cutoff_fraction: Option<f64>,
+    /// Also keep van der Waals out to where it has fallen to this fraction of the field force q E (0: off).
+    #[arg(long)]
+    pub vdw_field_cutoff_fraction: Option<f64>,
     /// Dielectric constant of the particles (Pauthenier charge).
     #[arg(long)]
     pub dielectric_constant: Option<f64>,
@@ -211,6 +214,10 @@ impl DemRunArgs {
         set(&mut scene.material.poisson_ratio, self.poisson_ratio);
         set(&mut scene.material.minimum_separation_m, self.min_separation);
         set(&mut scene.material.vdw_cutoff_fraction, self.vdw_cutoff_fraction);
+        set(
+            &mut scene.material.vdw_field_cutoff_fraction,
+            self.vdw_field_cutoff_fraction,
+        );
         set(&mut scene.material.dielectric_constant, self.dielectric_constant);
         set(&mut scene.run.skin_fraction, self.skin_fraction);
         set(&mut scene.run.settle_speed_fraction, self.settle_speed_fraction);
@@ -615,6 +622,12 @@ mod tests {
                 "0.02",
                 "material.vdw_cutoff_fraction",
                 Float(0.02),
+            ),
+            (
+                "--vdw-field-cutoff-fraction",
+                "0.05",
+                "material.vdw_field_cutoff_fraction",
+                Float(0.05),
             ),
             ("--dielectric-constant", "4", "material.dielectric_constant", Float(4.0)),
             ("--box-side", "12", "box_side_diameters", Float(12.0)),

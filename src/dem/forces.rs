@@ -116,6 +116,31 @@ pub fn vdw_cutoff(minimum_separation: f64, fraction: f64) -> f64 {
     minimum_separation / fraction.sqrt()
 }
 
+/// The gap [m] at which Eq. 2.7 for two spheres of radius `r` has fallen to
+/// `force` [N], searched outwards from `from_gap`; `from_gap` itself when
+/// the force there is no more than `force` already. Eq. 2.7 falls
+/// monotonically with the gap, so bracketing by doublings and bisecting in
+/// log space finds the one crossing (to a relative 1e-12).
+pub fn vdw_gap_for_force(hamaker: f64, r: f64, force: f64, from_gap: f64) -> f64 {
+    if force.is_nan() || force <= 0.0 || vdw_spheres(hamaker, r, r, from_gap) <= force {
+        return from_gap;
+    }
+    let (mut near, mut far) = (from_gap, 2.0 * from_gap);
+    while vdw_spheres(hamaker, r, r, far) > force {
+        near = far;
+        far *= 2.0;
+    }
+    while far / near > 1.0 + 1e-12 {
+        let middle = (near * far).sqrt();
+        if vdw_spheres(hamaker, r, r, middle) > force {
+            near = middle;
+        } else {
+            far = middle;
+        }
+    }
+    far
+}
+
 /// The Pauthenier saturation charge per unit field, Eq. 2.9:
 /// `q / E = 4 pi eps0 [2 (kp - 1)/(kp + 2) + 1] R^2` [C per V/m].
 /// (Eq. 3.6 prints 16 pi eps0 d^2, sixteen times more: a typo, physics.md.)
@@ -171,6 +196,31 @@ mod tests {
         // The plate is the infinite-radius limit of Eq. 2.7.
         let huge = vdw_spheres(ha, r, 1e3, 1e-8);
         assert!((huge / vdw_sphere_plate(ha, r, 1e-8) - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_gap_for_a_force_is_where_eq_2_7_equals_it() {
+        // Equal 1 um spheres, Ha = 6.5e-20 J: the force at the gap found
+        // equals the target (Eq. 2.7 evaluated directly), and far from
+        // contact the gap obeys the large-gap limit of Eq. 2.7,
+        // F -> (32/3) Ha R^6 / h^7 (h >> R), so a target 2^7 times smaller
+        // doubles the gap there.
+        let (ha, r) = (6.5e-20, 0.5e-6);
+        for target in [1e-12, 1e-15, 1e-18] {
+            let gap = vdw_gap_for_force(ha, r, target, 1e-9);
+            let force = vdw_spheres(ha, r, r, gap);
+            assert!(
+                (force / target - 1.0).abs() < 1e-9,
+                "target {target}: force {force} at {gap}"
+            );
+        }
+        let far = vdw_gap_for_force(ha, r, 1e-22, 1e-9);
+        let farther = vdw_gap_for_force(ha, r, 1e-22 / 128.0, 1e-9);
+        assert!(far > 20.0 * r, "{far}");
+        assert!((farther / far - 2.0).abs() < 0.1, "{}", farther / far);
+        // A target above the force at the starting gap keeps the start.
+        assert_eq!(vdw_gap_for_force(ha, r, 1.0, 1e-8).to_bits(), 1e-8f64.to_bits());
+        assert_eq!(vdw_gap_for_force(ha, r, 0.0, 1e-8).to_bits(), 1e-8f64.to_bits());
     }
 
     #[test]

@@ -295,6 +295,31 @@ fn scale(a: [f64; 3], s: f64) -> [f64; 3] {
     [a[0] * s, a[1] * s, a[2] * s]
 }
 
+/// The van der Waals cut-off gap of a scene [m], 0 without cohesion: where
+/// the force has fallen to `vdw_cutoff_fraction` of its value at h_min, or,
+/// with `vdw_field_cutoff_fraction` set and when that is further, where Eq.
+/// 2.7 for two median spheres has fallen to that fraction of the field force
+/// q E on one of them at the scene's field.
+pub fn vdw_cutoff_gap(scene: &DemScene) -> f64 {
+    let material = &scene.material;
+    if material.hamaker_j <= 0.0 {
+        return 0.0;
+    }
+    let contact_rule = forces::vdw_cutoff(material.minimum_separation_m, material.vdw_cutoff_fraction);
+    if material.vdw_field_cutoff_fraction <= 0.0 {
+        return contact_rule;
+    }
+    let radius = 0.5 * scene.sizes.median_m();
+    let field = scene.field.field_v_per_m;
+    let field_force = forces::charge_per_field(radius, material.dielectric_constant) * field * field;
+    forces::vdw_gap_for_force(
+        material.hamaker_j,
+        radius,
+        material.vdw_field_cutoff_fraction * field_force,
+        contact_rule,
+    )
+}
+
 /// The local imposed field at (x, z) [V/m] (Table 4.2, Eq. 4.4).
 pub fn local_field(spec: &FieldSpec, side_x: f64, side_z: f64, x: f64, z: f64) -> f64 {
     let e_max = spec.field_v_per_m;
@@ -420,11 +445,7 @@ impl Simulation {
                 material.poisson_ratio,
             );
         let effective_modulus_pa = forces::effective_modulus(material.youngs_modulus_pa, material.poisson_ratio);
-        let vdw_cutoff_m = if material.hamaker_j > 0.0 {
-            forces::vdw_cutoff(material.minimum_separation_m, material.vdw_cutoff_fraction)
-        } else {
-            0.0
-        };
+        let vdw_cutoff_m = vdw_cutoff_gap(&scene);
         let median = scene.sizes.median_m();
         let skin_m = scene.run.skin_fraction * median;
         let mut particles = Particles::default();

@@ -70,6 +70,13 @@ pub struct Material {
     /// The van der Waals force is cut off where it has fallen to this
     /// fraction of its value at the minimum separation.
     pub vdw_cutoff_fraction: f64,
+    /// When positive, the van der Waals force is also kept out to the gap
+    /// where it has fallen to this fraction of the field force q E on a
+    /// median particle at the scene's (peak) field, if that is further. In a
+    /// weak field the contact-relative cut-off alone drops a force still
+    /// thousands of times q E (data/validation/weak-field-sensitivity.md).
+    /// 0 (the default) leaves the contact-relative cut-off alone.
+    pub vdw_field_cutoff_fraction: f64,
     /// Dielectric constant k_p.
     pub dielectric_constant: f64,
 }
@@ -86,6 +93,7 @@ impl Default for Material {
             hamaker_j: 6.5e-20,
             minimum_separation_m: 1e-9,
             vdw_cutoff_fraction: 0.01,
+            vdw_field_cutoff_fraction: 0.0,
             dielectric_constant: 2.0,
         }
     }
@@ -365,6 +373,12 @@ impl DemScene {
             m.vdw_cutoff_fraction,
             m.vdw_cutoff_fraction > 0.0 && m.vdw_cutoff_fraction < 1.0,
             "in (0, 1)",
+        )?;
+        check(
+            "material.vdw_field_cutoff_fraction",
+            m.vdw_field_cutoff_fraction,
+            (0.0..1.0).contains(&m.vdw_field_cutoff_fraction),
+            "in [0, 1) (0 switches it off)",
         )?;
         check(
             "material.dielectric_constant",

@@ -168,6 +168,46 @@ fn van_der_waals_at_minimum_separation_through_the_simulation() {
 }
 
 #[test]
+fn the_field_relative_cut_off_keeps_a_weak_field_pair_attracting() {
+    // Two 10 um spheres 200 nm apart in 1e3 V/m. Eq. 2.7 there is about
+    // 6.3e-13 N, some 150 times the field force q E = 4.2e-15 N, yet the
+    // contact rule (1 % of the force at h_min: a gap of 10 nm) drops it.
+    // Kept out to 5 % of q E, the pair attracts with Eq. 2.7 at 200 nm.
+    let mut scene = bare_scene();
+    scene.material.hamaker_j = 6.5e-20;
+    scene.field.field_v_per_m = 1e3;
+    let mid = 0.5 * scene.box_side_m();
+    let gap = 200e-9;
+    let placed = vec![[mid - R - 0.5 * gap, 1e-3, mid], [mid + R + 0.5 * gap, 1e-3, mid]];
+    let pull = |scene: &DemScene| {
+        let sim = Simulation::from_arrangement(scene.clone(), placed.clone(), vec![R, R]).unwrap();
+        sim.particles.force[0][0]
+    };
+    assert_eq!(
+        pull(&scene).to_bits(),
+        0.0f64.to_bits(),
+        "the contact rule cuts off at 10 nm"
+    );
+    scene.material.vdw_field_cutoff_fraction = 0.05;
+    let field_force = forces::charge_per_field(R, 2.0) * 1e3 * 1e3;
+    let expected = forces::vdw_spheres(6.5e-20, R, R, gap);
+    assert!(expected > 100.0 * field_force);
+    let reach = vdw_cutoff_gap(&scene);
+    assert!(
+        (forces::vdw_spheres(6.5e-20, R, R, reach) / (0.05 * field_force) - 1.0).abs() < 1e-9,
+        "the cut-off gap {reach:e} m is where Eq. 2.7 is 5 % of q E"
+    );
+    let got = pull(&scene);
+    assert!((got / expected - 1.0).abs() < 1e-9, "{got:e} against {expected:e}");
+    // In a strong field (1e7 V/m: Eq. 2.7 at 10 nm is 7e-4 q E) the contact
+    // rule already reaches further, and stays.
+    scene.field.field_v_per_m = 1e7;
+    assert_eq!(
+        vdw_cutoff_gap(&scene).to_bits(),
+        forces::vdw_cutoff(1e-9, 0.01).to_bits()
+    );
+}
+#[test]
 fn charged_particle_falls_as_the_energy_integral_of_coulomb_and_image_force() {
     // Alone, with q E plus the image force: (1/2) m v^2 = q E (y0 - y) + q^2/(16 pi eps0) (1/y - 1/y0).
     let mut scene = bare_scene();
