@@ -24,14 +24,14 @@ RUNS = os.path.join(ROOT, "target", "validation-runs", "weak-field")
 OUT = os.path.join(ROOT, "data", "validation", "weak-field-sensitivity.md")
 EPS0 = 8.854e-12
 
-GRID = [f"calibration-d{d}-E{e}-s1" for e in ("1e4", "1e5", "1e6") for d in ("1um", "10um", "100um")]
+GRID = [f"calibration-d{d}-E{e}-s1" for e in ("1e6", "1e5", "1e4") for d in ("1um", "10um", "100um")]
 # (stored run, label of the change, extra dem-run arguments)
 VARIANTS = (
     [("calibration-d1um-E1e4-s1", f"cut-off fraction {f}", ["--vdw-cutoff-fraction", f]) for f in ("1e-4", "1e-5", "1e-6")]
     + [("calibration-d1um-E1e5-s1", "cut-off fraction 1e-5", ["--vdw-cutoff-fraction", "1e-5"])]
     + [("calibration-d100um-E1e4-s1", "cut-off fraction 1e-5", ["--vdw-cutoff-fraction", "1e-5"])]
+    + [(run, "restitution 0.9", ["--restitution", "0.9"]) for run in ("calibration-d100um-E1e4-s1", "calibration-d1um-E1e5-s1", "calibration-d10um-E1e5-s1")]
     + [(run, "field cut-off 5 %", ["--vdw-field-cutoff-fraction", "0.05"]) for run in GRID]
-    + [("calibration-d100um-E1e4-s1", "restitution 0.9", ["--restitution", "0.9"])]
 )
 
 
@@ -119,7 +119,11 @@ def main():
             preset = os.path.join(RUNS, stored + ".toml")
             scene_preset(stored_folder, preset)
             start = time.time()
-            subprocess.run([BIN, "dem", "run", "--quiet", "--threads", "2", "--preset", preset, *extra, "--out", folder], check=True)
+            # Exit status 1 is a run that ended without settling (its folder is
+            # written and says so); anything else is a failure.
+            status = subprocess.run([BIN, "dem", "run", "--quiet", "--threads", "2", "--preset", preset, *extra, "--out", folder]).returncode
+            if status not in (0, 1) or not os.path.isdir(folder):
+                sys.exit(f"{name}: dem run failed with status {status}")
             print(f"{name}: {time.time() - start:.0f} s", file=sys.stderr)
         rows.append((stored, label, load(folder), analyse(folder)))
     with open(OUT, "w") as f:
@@ -132,6 +136,8 @@ def main():
         f.write("`F_vdw/qE at cut-off`: the force left out at the cut-off gap, over the field force on the particle.\n\n")
         f.write("| scene | change | status | steps | wall [s] | threads | cut-off gap | F_vdw/qE at cut-off | rho | Eq. 6.8 | error | z |\n")
         f.write("|---|---|---|---|---|---|---|---|---|---|---|---|\n")
+        # Grouped by scene: field, then diameter; the stored run first.
+        rows.sort(key=lambda row: (row[2]["scene"]["field"]["field_v_per_m"], row[2]["scene"]["sizes"]["diameter_m"]))
         for stored, label, run, (rho, z) in rows:
             gap, ratio = cutoff_ratio(run["scene"])
             model = eq_6_8(run["scene"]["sizes"]["diameter_m"], run["scene"]["field"]["field_v_per_m"])
