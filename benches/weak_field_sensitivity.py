@@ -32,6 +32,7 @@ VARIANTS = (
     + [("calibration-d100um-E1e4-s1", "cut-off fraction 1e-5", ["--vdw-cutoff-fraction", "1e-5"])]
     + [(run, "restitution 0.9", ["--restitution", "0.9"]) for run in ("calibration-d100um-E1e4-s1", "calibration-d1um-E1e5-s1", "calibration-d10um-E1e5-s1")]
     + [(run, "field cut-off 5 %", ["--vdw-field-cutoff-fraction", "0.05"]) for run in GRID]
+    + [("calibration-d1um-E1e4-s1", "field cut-off 1 %", ["--vdw-field-cutoff-fraction", "0.01"])]
 )
 
 
