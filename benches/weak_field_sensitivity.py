@@ -33,6 +33,8 @@ VARIANTS = (
     + [(run, "restitution 0.9", ["--restitution", "0.9"]) for run in ("calibration-d100um-E1e4-s1", "calibration-d1um-E1e5-s1", "calibration-d10um-E1e5-s1")]
     + [(run, "field cut-off 5 %", ["--vdw-field-cutoff-fraction", "0.05"]) for run in GRID]
     + [("calibration-d1um-E1e4-s1", "field cut-off 1 %", ["--vdw-field-cutoff-fraction", "0.01"])]
+    + [("calibration-d1um-E1e5-s1", "rolling friction 0", ["--rolling-friction", "0"])]
+    + [("calibration-d1um-E1e5-s1", "initial solid fraction 0.02", ["--solid-fraction", "0.02"])]
 )
 
 
@@ -128,7 +130,7 @@ def main():
             print(f"{name}: {time.time() - start:.0f} s", file=sys.stderr)
         rows.append((stored, label, load(folder), analyse(folder)))
     with open(OUT, "w") as f:
-        f.write("# The weak-field corner: sensitivity to the van der Waals cut-off and the restitution\n\n")
+        f.write("# The weak-field corner: sensitivity to the van der Waals cut-off, the restitution, rolling friction and the start\n\n")
         f.write("Made by `python3 benches/weak_field_sensitivity.py` (each variant reruns a stored calibration scene with one value changed;\n")
         f.write("the DEM's bits do not depend on the thread count, so runs made on 1 thread are the same runs).\n")
         f.write("Analysed by `dustcake analyze` (core packing fraction rho, mean coordination z). Eq. 6.8 with the thesis coefficients.\n")
