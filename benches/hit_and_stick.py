@@ -34,6 +34,8 @@ import tomllib
 
 import numpy as np
 
+from weak_field_sensitivity import scene_preset
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BIN = os.path.join(ROOT, "target", "release", "dustcake")
 RUNS = os.path.join(ROOT, "data", "runs")
@@ -103,11 +105,7 @@ def main():
             side = stored["box_x_m"]
             preset = os.path.join(scratch, f"scene{d_um}.toml")
             # The stored run's scene, as a preset: the same start as the DEM run.
-            with open(os.path.join(run, "run.toml")) as f:
-                text = f.read()
-            scene_text = text[text.index("\n[scene]\n") :].replace("\n[scene]\n", "\n").replace("[scene.", "[")
-            with open(preset, "w") as f:
-                f.write(scene_text)
+            scene_preset(run, preset)
             bd = deposit_from_start(preset, scratch, f"{d_um}um", side)
             dem = analyse([run])
             rows.append((d_um, scene["seed"], dem, bd))
