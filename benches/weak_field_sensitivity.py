@@ -35,6 +35,7 @@ VARIANTS = (
     + [("calibration-d1um-E1e4-s1", "field cut-off 1 %", ["--vdw-field-cutoff-fraction", "0.01"])]
     + [("calibration-d1um-E1e5-s1", "rolling friction 0", ["--rolling-friction", "0"])]
     + [("calibration-d1um-E1e5-s1", "initial solid fraction 0.02", ["--solid-fraction", "0.02"])]
+    + [(run, "rolling load net", ["--rolling-load", "net"]) for run in GRID]
 )
 
 

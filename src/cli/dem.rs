@@ -14,7 +14,7 @@ use clap::{Args, Subcommand, ValueEnum};
 
 use super::Outcome;
 use crate::analysis::Packing;
-use crate::dem::{DemError, DemScene, FieldShape, HistorySample, Simulation, SizeDistribution};
+use crate::dem::{DemError, DemScene, FieldShape, HistorySample, RollingLoad, Simulation, SizeDistribution};
 use crate::store;
 use crate::units;
 
@@ -36,6 +36,15 @@ pub enum ShapeChoice {
     Rectangular,
     /// Elliptical (Table 4.2).
     Elliptical,
+}
+
+/// The rolling-friction load on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum RollingLoadChoice {
+    /// The normal contact force, elastic plus damping (the thesis's Table 3.1).
+    Contact,
+    /// The contact force less the van der Waals pull.
+    Net,
 }
 
 fn positive(kind: units::Kind) -> impl Fn(&str) -> Result<f64, units::UnitError> + Clone {
@@ -94,6 +103,9 @@ pub struct DemRunArgs {
     /// Rolling friction coefficient.
     #[arg(long, value_parser = non_negative_number)]
     pub rolling_friction: Option<f64>,
+    /// The normal force in the rolling-friction torque mu_r R |F_n| (Eq. 2.23).
+    #[arg(long, value_enum)]
+    pub rolling_load: Option<RollingLoadChoice>,
     /// Box side in diameters.
     #[arg(long)]
     pub box_side: Option<f64>,
@@ -241,6 +253,12 @@ impl DemRunArgs {
                 ShapeChoice::Circular => FieldShape::Circular,
                 ShapeChoice::Rectangular => FieldShape::Rectangular,
                 ShapeChoice::Elliptical => FieldShape::Elliptical,
+            };
+        }
+        if let Some(load) = self.rolling_load {
+            scene.material.rolling_load = match load {
+                RollingLoadChoice::Contact => RollingLoad::Contact,
+                RollingLoadChoice::Net => RollingLoad::Net,
             };
         }
         if self.no_image_force {
@@ -609,6 +627,7 @@ mod tests {
             ("--poisson-ratio", "0.25", "material.poisson_ratio", Float(0.25)),
             ("--sliding-friction", "0.3", "material.sliding_friction", Float(0.3)),
             ("--rolling-friction", "0.01", "material.rolling_friction", Float(0.01)),
+            ("--rolling-load", "net", "material.rolling_load", Text("net".into())),
             ("--restitution", "0.7", "material.restitution", Float(0.7)),
             ("--hamaker", "1e-19", "material.hamaker_j", Float(1e-19)),
             (

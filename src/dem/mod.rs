@@ -33,7 +33,7 @@ mod team;
 use std::sync::atomic::AtomicBool;
 
 use neighbours::{Geometry, NeighbourList, periodic};
-pub use scene::{DemScene, DemSceneError, FieldShape, FieldSpec, Material, RunControl, SizeDistribution};
+pub use scene::{DemScene, DemSceneError, FieldShape, FieldSpec, Material, RollingLoad, RunControl, SizeDistribution};
 
 /// Why a run stopped with an error.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -61,6 +61,9 @@ pub struct Material {
     pub sliding_friction: f64,
     /// Rolling friction coefficient mu_r.
     pub rolling_friction: f64,
+    /// Which normal force sets the rolling-friction torque mu_r R |F_n|
+    /// (Eq. 2.23).
+    pub rolling_load: RollingLoad,
     /// Normal coefficient of restitution.
     pub restitution: f64,
     /// Hamaker constant [J]; 0 switches van der Waals off.
@@ -89,6 +92,7 @@ impl Default for Material {
             poisson_ratio: 0.29,
             sliding_friction: 0.4,
             rolling_friction: 0.02,
+            rolling_load: RollingLoad::Contact,
             restitution: 0.5,
             hamaker_j: 6.5e-20,
             minimum_separation_m: 1e-9,
@@ -97,6 +101,22 @@ impl Default for Material {
             dielectric_constant: 2.0,
         }
     }
+}
+
+/// The normal force in the rolling-friction torque `mu_r R |F_n|` (Eq. 2.23).
+/// In a cohesive contact the two differ by the van der Waals pull, which at
+/// rest the contact force carries: the contact force is about that pull, the
+/// net force only the load passed on. The thesis (Table 3.1, Section 3.2)
+/// names the normal contact force, elastic plus damping; the net reading is
+/// kept to bound what that choice does (data/validation/README.md).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RollingLoad {
+    /// The normal contact force, elastic plus damping (the thesis's reading).
+    Contact,
+    /// The contact force less the van der Waals attraction of the same pair
+    /// (or of the particle and the plate).
+    Net,
 }
 
 /// The shape of the imposed field over the plate (Table 4.2).

@@ -27,8 +27,8 @@ use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use super::lanes;
 use super::neighbours::{AS_PARTNER, Geometry, NeighbourList, Plan, Rows, periodic, wrap};
 use super::{
-    Constants, DemError, FieldSpec, HistorySample, Material, Progress, RunStatus, add, cross, dot, forces, kick,
-    kick_linear, local_field, scale, sub,
+    Constants, DemError, FieldSpec, HistorySample, Material, Progress, RollingLoad, RunStatus, add, cross, dot, forces,
+    kick, kick_linear, local_field, scale, sub,
 };
 
 /// Words per particle in the shared kinematics: position, velocity, spin.
@@ -1214,8 +1214,9 @@ fn drain(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, wors
             ],
         );
         let mut force_on_i = [0.0; 3];
+        let mut attraction = 0.0;
         if material.hamaker_j > 0.0 && p.gap < constants.vdw_cutoff_m {
-            let attraction = forces::vdw_spheres(material.hamaker_j, ri, rj, p.gap.max(material.minimum_separation_m));
+            attraction = forces::vdw_spheres(material.hamaker_j, ri, rj, p.gap.max(material.minimum_separation_m));
             force_on_i = scale(normal, attraction);
         }
         sub(&mut force_on_i, scale(normal, normal_force));
@@ -1225,13 +1226,23 @@ fn drain(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, wors
             &PairOutput {
                 force_i: force_on_i,
                 twist: cross(normal, tangential),
-                normal_abs: normal_force.abs(),
+                normal_abs: rolling_load(material.rolling_load, normal_force, attraction),
                 active: true,
                 touching: true,
             },
         );
     }
     batch.len = 0;
+}
+
+/// The |F_n| of a contact's rolling-friction torque (Eq. 2.23): the contact
+/// force (repulsive positive), or that less the van der Waals `attraction`.
+#[inline]
+fn rolling_load(load: RollingLoad, normal_force: f64, attraction: f64) -> f64 {
+    match load {
+        RollingLoad::Contact => normal_force.abs(),
+        RollingLoad::Net => (normal_force - attraction).abs(),
+    }
 }
 
 /// What one worker's particle pass measured.
@@ -1428,8 +1439,10 @@ fn gather_and_plate(
         let w = kin.omega(i);
         let gap = x[1] - r;
         // Van der Waals with the plate (sphere-plane limit of 2.7).
+        let mut plate_attraction = 0.0;
         if material.hamaker_j > 0.0 && gap < constants.vdw_cutoff_m {
-            total_f[1] -= forces::vdw_sphere_plate(material.hamaker_j, r, gap.max(material.minimum_separation_m));
+            plate_attraction = forces::vdw_sphere_plate(material.hamaker_j, r, gap.max(material.minimum_separation_m));
+            total_f[1] -= plate_attraction;
         }
         c.field[lane] = local_field(&team.field, constants.side_x_m, constants.side_z_m, x[0], x[2]);
         for d in 0..3 {
@@ -1446,16 +1459,16 @@ fn gather_and_plate(
             let overlap = -gap;
             overlap_ratio = overlap / r;
             let pair = super::PairConstants::of_wall(r, team.mass[i], &constants);
-            plate.queue(lane, v, w, r, overlap, own.wall_history[k], &pair);
+            plate.queue(lane, v, w, r, overlap, plate_attraction, own.wall_history[k], &pair);
             if plate.len == lanes::LANES {
-                plate.drain(law, first, own.wall_history, s, radius, mu_r);
+                plate.drain(law, first, own.wall_history, s, radius, &material);
             }
         } else {
             own.wall_history[k] = [0.0; 3];
         }
         c.wall_overlap_ratio[lane] = overlap_ratio;
     }
-    plate.drain(law, first, own.wall_history, s, radius, mu_r);
+    plate.drain(law, first, own.wall_history, s, radius, &material);
 }
 
 /// Plate contacts of a chunk waiting for their contact law, run
@@ -1473,6 +1486,8 @@ fn gather_and_plate(
 struct PlateBatch {
     /// The chunk lane of each queued contact.
     lanes: [usize; lanes::LANES],
+    /// The plate's van der Waals pull on each queued particle [N].
+    attraction: [f64; lanes::LANES],
     len: usize,
     input: lanes::ContactInputs,
     output: lanes::ContactOutputs,
@@ -1491,11 +1506,13 @@ impl PlateBatch {
         w: [f64; 3],
         r: f64,
         overlap: f64,
+        attraction: f64,
         history: [f64; 3],
         pair: &super::PairConstants,
     ) {
         let q = self.len;
         self.lanes[q] = lane;
+        self.attraction[q] = attraction;
         let input = &mut self.input;
         for d in 0..3 {
             input.velocity_difference[d][q] = v[d];
@@ -1518,11 +1535,12 @@ impl PlateBatch {
         wall_history: &mut [[f64; 3]],
         s: &mut ChunkState,
         radius: &[f64],
-        mu_r: f64,
+        material: &Material,
     ) {
         if self.len == 0 {
             return;
         }
+        let (mu_r, load) = (material.rolling_friction, material.rolling_load);
         lanes::pair_contacts(&self.input, law, &mut self.output);
         let out = &self.output;
         for (q, &lane) in self.lanes[..self.len].iter().enumerate() {
@@ -1536,7 +1554,7 @@ impl PlateBatch {
                 s.force[d][lane] += tangential[d];
                 s.torque[d][lane] += twist[d];
             }
-            s.rolling[lane] += mu_r * r * normal_force.abs();
+            s.rolling[lane] += mu_r * r * rolling_load(load, normal_force, self.attraction[q]);
             s.contacts[lane] += 1;
         }
         self.len = 0;
@@ -1812,7 +1830,9 @@ mod tests {
     /// The plate's batched law is an optimisation only: each particle's
     /// force, torque, rolling sum, contact count and history must be the
     /// bits of the scalar `wall_contact` added one particle at a time,
-    /// sticking or sliding, with or without a history, with friction off.
+    /// sticking or sliding, with or without a history, with friction off;
+    /// the rolling sum with either rolling load (Eq. 2.23's |F_n| the
+    /// contact force, or that less the plate's van der Waals pull).
     #[test]
     fn plate_contacts_in_batches_give_the_bits_of_one_at_a_time() {
         use rand::{RngExt, SeedableRng};
@@ -1827,6 +1847,11 @@ mod tests {
             };
             let law = lanes::LawConstants::new(constants.dt_s, &material, &constants, tangent_ratio);
             for round in 0..50 {
+                let load = [RollingLoad::Contact, RollingLoad::Net][round % 2];
+                let material = Material {
+                    rolling_load: load,
+                    ..material
+                };
                 // Twelve of sixteen lanes touch the plate: one full batch
                 // drained on the way, one part-full at the end.
                 let mut state = ChunkState::default();
@@ -1880,14 +1905,20 @@ mod tests {
                     f[1] += contact.normal;
                     add(&mut f, contact.tangential);
                     add(&mut t, scale(cross(PLATE_NORMAL, contact.tangential), r));
-                    let roll = 1e-15 + mu_r * r * contact.normal.abs();
+                    // A pull of the order of the contact force, either side of it.
+                    let attraction = rng.random_range(0.0..2.0) * contact.normal.abs();
+                    let load_n = match load {
+                        RollingLoad::Contact => contact.normal.abs(),
+                        RollingLoad::Net => (contact.normal - attraction).abs(),
+                    };
+                    let roll = 1e-15 + mu_r * r * load_n;
                     expected.push(Some((f, t, roll, scalar_history)));
-                    plate.queue(lane, v, w, r, overlap, history[lane], &pair);
+                    plate.queue(lane, v, w, r, overlap, attraction, history[lane], &pair);
                     if plate.len == lanes::LANES {
-                        plate.drain(&law, 0, &mut history, &mut state, &radius, mu_r);
+                        plate.drain(&law, 0, &mut history, &mut state, &radius, &material);
                     }
                 }
-                plate.drain(&law, 0, &mut history, &mut state, &radius, mu_r);
+                plate.drain(&law, 0, &mut history, &mut state, &radius, &material);
                 for (lane, want) in expected.iter().enumerate() {
                     let Some((f, t, roll, h)) = want else {
                         assert_eq!(state.contacts[lane], 2, "lane {lane} is off the plate");

@@ -409,6 +409,51 @@ fn rolling_friction_stops_a_rolling_sphere_without_reversing() {
     assert!(stopped_at > 10 && farthest > 0.0);
 }
 
+/// Eq. 2.23's |F_n| in a cohesive contact at rest. A sphere held on the
+/// plate by van der Waals alone carries that pull in its contact force,
+/// F = Ha R / (6 h_min^2), and passes on no load. With the contact force as
+/// the rolling load, a sphere rolling at v without slipping stops after
+/// s = (1 + 2/5) m v^2 / (2 mu_r F): the torque mu_r R F does work mu_r F
+/// per unit distance against the kinetic energy (1 + 2/5) m v^2 / 2. With
+/// the net load (contact force less the pull) nothing resists it.
+#[test]
+fn the_rolling_load_is_the_contact_force_or_the_net_force() {
+    let roll = |load: RollingLoad| -> (f64, f64) {
+        let mut scene = bare_scene();
+        scene.material.hamaker_j = 6.5e-20;
+        scene.material.rolling_load = load;
+        scene.run.time_step_fraction = 0.1;
+        let mid = 0.5 * scene.box_side_m();
+        let mut sim = Simulation::from_arrangement(scene, vec![[mid, R, mid]], vec![R]).unwrap();
+        for _ in 0..50_000 {
+            sim.step().unwrap();
+        }
+        sim.particles.velocity[0] = [0.01, 0.0, 0.0];
+        sim.particles.omega[0] = [0.0, 0.0, -0.01 / R];
+        let start_x = sim.particles.position[0][0];
+        // 200 us: twenty times what the contact load needs to stop it.
+        let steps = (200e-6 / sim.dt()) as usize;
+        for _ in 0..steps {
+            sim.step().unwrap();
+        }
+        (sim.particles.position[0][0] - start_x, sim.particles.velocity[0][0])
+    };
+    let pull = 6.5e-20 * R / (6.0 * 1e-18);
+    let stop = 1.4 * mass() * 0.01f64.powi(2) / (2.0 * 0.02 * pull);
+    let (travelled, speed) = roll(RollingLoad::Contact);
+    // The tangential spring could let the centre recoil by up to xi_s,max
+    // (7 nm here, 8 % of s) once the roll has stopped; the spring holds only
+    // the small force of the deceleration, so 2 % is ample.
+    assert!(speed.abs() < 1e-6, "still moving at {speed} m/s");
+    assert!(
+        (travelled / stop - 1.0).abs() < 0.02,
+        "stopped after {travelled:e} m, Eq. 2.23 with the contact force says {stop:e} m"
+    );
+    let (travelled, speed) = roll(RollingLoad::Net);
+    assert!(speed > 0.99 * 0.01, "slowed to {speed} m/s");
+    assert!(travelled > 0.99 * 0.01 * 200e-6, "rolled only {travelled:e} m");
+}
+
 #[test]
 fn contacts_across_the_periodic_side_collide() {
     let scene = bare_scene();
