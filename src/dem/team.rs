@@ -1171,6 +1171,7 @@ fn drain(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, wors
     let records = team.pairs;
     let material = team.material;
     let constants = team.constants;
+    let pull_weight = net_weight(material.rolling_load);
     for (lane, p) in batch.pending[..n].iter().enumerate() {
         let (ri, rj) = (team.radius[p.i], team.radius[p.j]);
         let normal = scale(p.d, 1.0 / p.distance);
@@ -1226,7 +1227,7 @@ fn drain(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, wors
             &PairOutput {
                 force_i: force_on_i,
                 twist: cross(normal, tangential),
-                normal_abs: rolling_load(material.rolling_load, normal_force, attraction),
+                normal_abs: (normal_force - pull_weight * attraction).abs(),
                 active: true,
                 touching: true,
             },
@@ -1235,13 +1236,15 @@ fn drain(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, wors
     batch.len = 0;
 }
 
-/// The |F_n| of a contact's rolling-friction torque (Eq. 2.23): the contact
-/// force (repulsive positive), or that less the van der Waals `attraction`.
+/// The weight of the van der Waals pull in the rolling-friction load
+/// `|F_n - w F_vdw|` of Eq. 2.23: 0 for the contact force, 1 for the net
+/// force. A weight rather than a branch, so that the drains' loops stay
+/// straight; `x - 0 * a` is `x` bit for bit for finite `a`.
 #[inline]
-fn rolling_load(load: RollingLoad, normal_force: f64, attraction: f64) -> f64 {
+fn net_weight(load: RollingLoad) -> f64 {
     match load {
-        RollingLoad::Contact => normal_force.abs(),
-        RollingLoad::Net => (normal_force - attraction).abs(),
+        RollingLoad::Contact => 0.0,
+        RollingLoad::Net => 1.0,
     }
 }
 
@@ -1540,7 +1543,7 @@ impl PlateBatch {
         if self.len == 0 {
             return;
         }
-        let (mu_r, load) = (material.rolling_friction, material.rolling_load);
+        let (mu_r, pull_weight) = (material.rolling_friction, net_weight(material.rolling_load));
         lanes::pair_contacts(&self.input, law, &mut self.output);
         let out = &self.output;
         for (q, &lane) in self.lanes[..self.len].iter().enumerate() {
@@ -1554,7 +1557,7 @@ impl PlateBatch {
                 s.force[d][lane] += tangential[d];
                 s.torque[d][lane] += twist[d];
             }
-            s.rolling[lane] += mu_r * r * rolling_load(load, normal_force, self.attraction[q]);
+            s.rolling[lane] += mu_r * r * (normal_force - pull_weight * self.attraction[q]).abs();
             s.contacts[lane] += 1;
         }
         self.len = 0;
