@@ -1,10 +1,11 @@
 #!/usr/bin/env python3
 """How the weak-field corner of the cohesive grid depends on choices the
-thesis does not state (issue 5): the van der Waals cut-off and the
-coefficient of restitution. Each variant reruns a stored calibration scene
+thesis does not state (issue 5): the van der Waals cut-off, the
+coefficient of restitution, the rolling friction's load and coefficient, and
+the start. Each variant reruns a stored calibration scene
 (data/runs) with one value changed; the stored run is the baseline.
 
-  python3 benches/weak_field_sensitivity.py     (about 25 min on 2 cores)
+  python3 benches/weak_field_sensitivity.py     (about 2.5 h on 2 cores from nothing; the rows record each run's wall time)
 
 Runs are kept in target/validation-runs/weak-field, so an interrupted pass
 resumes. The results go to data/validation/weak-field-sensitivity.md.
@@ -36,6 +37,16 @@ VARIANTS = (
     + [("calibration-d1um-E1e5-s1", "rolling friction 0", ["--rolling-friction", "0"])]
     + [("calibration-d1um-E1e5-s1", "initial solid fraction 0.02", ["--solid-fraction", "0.02"])]
     + [(run, "rolling load net", ["--rolling-load", "net"]) for run in GRID]
+    + [("calibration-d1um-E1e5-s1", f"rolling friction {mu}", ["--rolling-friction", mu]) for mu in ("0.01", "0.005")]
+    + [(run, "rolling friction 0.005", ["--rolling-friction", "0.005"]) for run in GRID if run != "calibration-d1um-E1e5-s1"]
+    + [
+        (run, "rolling friction 0.005, field cut-off 5 %", ["--rolling-friction", "0.005", "--vdw-field-cutoff-fraction", "0.05"])
+        for run in GRID
+        if run != "calibration-d1um-E1e4-s1"
+    ]
+    + [(run, "minimum separation 2 nm", ["--min-separation", "2nm"]) for run in GRID]
+    + [("calibration-d1um-E1e4-s1", "rolling friction 0.005, field cut-off 1 %", ["--rolling-friction", "0.005", "--vdw-field-cutoff-fraction", "0.01"])]
+    + [("calibration-d1um-E1e4-s1", "rolling friction 0.005, field cut-off 5 %", ["--rolling-friction", "0.005", "--vdw-field-cutoff-fraction", "0.05"])]
 )
 
 
@@ -110,14 +121,14 @@ def main():
         if stored not in baselines:
             baselines.append(stored)
             rows.append((stored, "none: the stored run", base, analyse(stored_folder)))
-        if "--vdw-field-cutoff-fraction" in extra:
+        if extra[:1] == ["--vdw-field-cutoff-fraction"] and len(extra) == 2:
             scene = json.loads(json.dumps(base["scene"]))
             scene["material"]["vdw_field_cutoff_fraction"] = float(extra[extra.index("--vdw-field-cutoff-fraction") + 1])
             if cutoff_ratio(scene)[0] == cutoff_ratio(base["scene"])[0]:
                 # The contact rule already reaches further: the same run.
                 rows.append((stored, label + " (the stored run's cut-off: not rerun)", base, analyse(stored_folder)))
                 continue
-        name = stored + "-" + label.replace(" ", "-").replace("%", "pc")
+        name = stored + "-" + label.replace(",", "").replace(" ", "-").replace("%", "pc")
         folder = os.path.join(RUNS, name)
         if not os.path.isdir(folder):
             preset = os.path.join(RUNS, stored + ".toml")

@@ -82,6 +82,50 @@ fn a_fixed_step_run_writes_the_documented_folder() {
     assert_eq!(leftovers.len(), 1, "nothing but the run folder: {leftovers:?}");
 }
 
+/// The shipped preset that matches Eq. 6.8 (data/validation/README.md,
+/// point 8) changes exactly two values of the thesis's scene, and the
+/// command line still sets d and E over it.
+#[test]
+fn the_preset_matched_to_eq_6_8_changes_two_values_of_the_thesis_scene() {
+    let dir = tempfile::tempdir().unwrap();
+    let preset = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("presets/dem/matched-to-eq-6-8.toml");
+    let out = dustcake_in(
+        Some(dir.path()),
+        &[
+            "dem",
+            "run",
+            "--preset",
+            preset.to_str().unwrap(),
+            "--diameter",
+            "1um",
+            "--field",
+            "1e4V/m",
+            "--particles",
+            "60",
+            "--steps",
+            "20",
+            "--quiet",
+            "--out",
+            "run",
+        ],
+    )
+    .ok();
+    assert!(out.contains("steps-done"), "{out}");
+    let record: toml::Value = toml::from_str(&read(&dir.path().join("run").join("run.toml"))).unwrap();
+    let scene = &record["scene"];
+    let material = &scene["material"];
+    assert_eq!(material["rolling_friction"].as_float(), Some(0.005));
+    assert_eq!(material["vdw_field_cutoff_fraction"].as_float(), Some(0.05));
+    // The rest is Table 3.2's, as the default scene has it.
+    assert_eq!(material["rolling_load"].as_str(), Some("contact"));
+    assert_eq!(material["sliding_friction"].as_float(), Some(0.4));
+    assert_eq!(material["restitution"].as_float(), Some(0.5));
+    assert_eq!(material["hamaker_j"].as_float(), Some(6.5e-20));
+    assert_eq!(material["minimum_separation_m"].as_float(), Some(1e-9));
+    assert_eq!(scene["sizes"]["diameter_m"].as_float(), Some(1e-6));
+    assert_eq!(scene["field"]["field_v_per_m"].as_float(), Some(1e4));
+}
+
 #[test]
 fn the_same_seed_reruns_bit_identically_and_the_initial_file_is_used() {
     let dir = tempfile::tempdir().unwrap();
