@@ -47,6 +47,17 @@ VARIANTS = (
     + [(run, "minimum separation 2 nm", ["--min-separation", "2nm"]) for run in GRID]
     + [("calibration-d1um-E1e4-s1", "rolling friction 0.005, field cut-off 1 %", ["--rolling-friction", "0.005", "--vdw-field-cutoff-fraction", "0.01"])]
     + [("calibration-d1um-E1e4-s1", "rolling friction 0.005, field cut-off 5 %", ["--rolling-friction", "0.005", "--vdw-field-cutoff-fraction", "0.05"])]
+    # The same two changes on the stored second seeds: is the match a seed's luck?
+    + [
+        (run, "rolling friction 0.005, field cut-off 5 %", ["--rolling-friction", "0.005", "--vdw-field-cutoff-fraction", "0.05"])
+        for run in (
+            "calibration-d1um-E1e5-s2",
+            "calibration-d10um-E1e4-s2",
+            "calibration-d10um-E1e5-s2",
+            "calibration-d100um-E1e5-s2",
+            "calibration-d10um-E1e6-s2",
+        )
+    ]
 )
 
 
