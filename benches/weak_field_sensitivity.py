@@ -58,6 +58,12 @@ VARIANTS = (
             "calibration-d10um-E1e6-s2",
         )
     ]
+    # And off the 3 x 3 grid: the intermediate fields, and 2 and 5 um at 1e5 V/m.
+    + [
+        (run, "rolling friction 0.005, field cut-off 5 %", ["--rolling-friction", "0.005", "--vdw-field-cutoff-fraction", "0.05"])
+        for run in [f"calibration-d{d}-E{e}-s1" for e in ("5e5", "5e4") for d in ("1um", "10um", "100um")]
+        + ["calibration-d2um-E1e5-s1", "calibration-d5um-E1e5-s1"]
+    ]
 )
 
 
