@@ -355,19 +355,25 @@ fn tangential_force_reaches_the_coulomb_limit_at_xi_max() {
     assert!((magnitude / (0.4 * elastic) - 1.0).abs() < 1e-9);
 }
 
-#[test]
-fn rolling_friction_stops_a_rolling_sphere_without_reversing() {
-    let mut scene = bare_scene();
-    scene.field.field_v_per_m = 1e6;
-    scene.run.time_step_fraction = 0.1;
+/// One sphere of radius R settled on the plate in `scene` (50,000 steps),
+/// then set rolling without slipping: v_x = 0.01 m/s, omega_z = -v_x / R.
+fn rolling_on_the_plate(scene: DemScene) -> Simulation {
     let mid = 0.5 * scene.box_side_m();
-    // Settle it on the plate first, then set it rolling: v_x = 0.01 m/s, omega_z = -v_x / R.
     let mut sim = Simulation::from_arrangement(scene, vec![[mid, R, mid]], vec![R]).unwrap();
     for _ in 0..50_000 {
         sim.step().unwrap();
     }
     sim.particles.velocity[0] = [0.01, 0.0, 0.0];
     sim.particles.omega[0] = [0.0, 0.0, -0.01 / R];
+    sim
+}
+
+#[test]
+fn rolling_friction_stops_a_rolling_sphere_without_reversing() {
+    let mut scene = bare_scene();
+    scene.field.field_v_per_m = 1e6;
+    scene.run.time_step_fraction = 0.1;
+    let mut sim = rolling_on_the_plate(scene);
     // The centre may recoil only elastically once the roll stops: by at most
     // the tangential spring's reach xi_s,max = mu_s (2 - nu)/(2 (1 - nu)) delta,
     // delta the resting Hertz overlap.
@@ -423,13 +429,7 @@ fn the_rolling_load_is_the_contact_force_or_the_net_force() {
         scene.material.hamaker_j = 6.5e-20;
         scene.material.rolling_load = load;
         scene.run.time_step_fraction = 0.1;
-        let mid = 0.5 * scene.box_side_m();
-        let mut sim = Simulation::from_arrangement(scene, vec![[mid, R, mid]], vec![R]).unwrap();
-        for _ in 0..50_000 {
-            sim.step().unwrap();
-        }
-        sim.particles.velocity[0] = [0.01, 0.0, 0.0];
-        sim.particles.omega[0] = [0.0, 0.0, -0.01 / R];
+        let mut sim = rolling_on_the_plate(scene);
         let start_x = sim.particles.position[0][0];
         // 200 us: twenty times what the contact load needs to stop it.
         let steps = (200e-6 / sim.dt()) as usize;
