@@ -4,16 +4,17 @@ changes of presets/dem/matched-to-eq-6-8.toml, gathered as a second run store,
 and the reduced models refitted to it (issue 5: should the preset's two
 changes become the defaults?).
 
-  python3 benches/matched_preset_store.py     (about 40 min on 2 cores from nothing; resumable)
+  python3 benches/matched_preset_store.py     (about 25 min on 2 cores from nothing; resumable)
 
 The reruns share their folders with benches/weak_field_sensitivity.py
 (target/validation-runs/weak-field, same names), so scenes that script already
-ran are not run again. The store is target/validation-runs/matched-store
-(links to those folders); `dustcake calibrate --data` refits every relation to
+ran are not run again. The store is data/runs-matched-to-eq-6-8 (copies of
+those folders, committed); `dustcake calibrate --data` refits every relation to
 it and to data/runs. The results go to data/validation/matched-preset-store.md.
 """
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -23,7 +24,7 @@ import weak_field_sensitivity as wfs  # noqa: E402  (shared run, preset and anal
 
 LABEL = "rolling friction 0.005, field cut-off 5 %"
 PRESET = os.path.join(wfs.ROOT, "presets", "dem", "matched-to-eq-6-8.toml")
-STORE = os.path.join(wfs.ROOT, "target", "validation-runs", "matched-store")
+STORE = os.path.join(wfs.ROOT, "data", "runs-matched-to-eq-6-8")
 OUT = os.path.join(wfs.ROOT, "data", "validation", "matched-preset-store.md")
 
 
@@ -74,9 +75,9 @@ def main():
             if status not in (0, 1) or not os.path.isdir(folder):
                 sys.exit(f"{name}: dem run failed with status {status}")
             print(f"{name}: {time.time() - start:.0f} s", file=sys.stderr)
-        link = os.path.join(STORE, name)
-        if not os.path.islink(link):
-            os.symlink(folder, link)
+        copy = os.path.join(STORE, name)
+        if not os.path.isdir(copy):
+            shutil.copytree(folder, copy)
         base, run = wfs.load(stored_folder), wfs.load(folder)
         rows.append((stored, base, wfs.analyse(stored_folder), run, wfs.analyse(folder)))
 

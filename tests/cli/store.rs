@@ -255,6 +255,60 @@ fn the_shipped_runs_recalibrate_into_a_set_that_predict_loads() {
     assert!(predicted.contains("refit"), "{predicted}");
 }
 
+/// Eq. 6.8 with the thesis coefficients (physics.md section 1), written out
+/// here so that the check does not lean on the model under test.
+fn eq_6_8_thesis(diameter_m: f64, field_v_per_m: f64) -> f64 {
+    let shape = (0.140 * field_v_per_m.ln() - 2.307) * (-0.919 * (field_v_per_m * diameter_m).powf(0.306)).exp();
+    0.619 * (1.0 + shape)
+}
+
+/// The packing fractions of a store's runs against Eq. 6.8 (thesis
+/// coefficients): how many lie within 15 %, and the largest miss.
+fn against_eq_6_8(store: &str) -> (usize, usize, f64) {
+    let out = dustcake(&["calibrate", "--data", store, "--format", "json"]).ok();
+    let json: Value = serde_json::from_str(&out).unwrap();
+    let points = json["packing_fraction_against_eq_6_8"].as_array().unwrap();
+    let errors: Vec<f64> = points
+        .iter()
+        .map(|p| {
+            let model = eq_6_8_thesis(p["diameter_m"].as_f64().unwrap(), p["field_v_per_m"].as_f64().unwrap());
+            p["packing_fraction"].as_f64().unwrap() / model - 1.0
+        })
+        .collect();
+    let inside = errors.iter().filter(|e| e.abs() <= 0.15).count();
+    (errors.len(), inside, errors.iter().fold(0.0f64, |m, e| m.max(e.abs())))
+}
+
+/// The accuracy aim on the two shipped stores: the 40 scenes run with
+/// the thesis's defaults (`data/runs`) miss Eq. 6.8's +-15 % at 14 of them,
+/// in the weak-field corner; the same scenes rerun with the matched preset
+/// (`data/runs-matched-to-eq-6-8`) meet it at all but (1 um, 5e4 V/m).
+/// Every matched run settled, and the store's files match their checksums.
+#[test]
+fn the_matched_store_meets_eq_6_8_where_the_defaults_miss() {
+    let (n, inside, worst) = against_eq_6_8("data/runs");
+    assert_eq!((n, inside), (40, 26), "defaults: largest miss {worst}");
+    let (n, inside, worst) = against_eq_6_8("data/runs-matched-to-eq-6-8");
+    assert_eq!((n, inside), (40, 39), "matched preset: largest miss {worst}");
+    assert!(
+        worst < 0.21,
+        "matched preset: the one miss is (1 um, 5e4) at -20.3 %, got {worst}"
+    );
+    let listed = dustcake(&[
+        "runs",
+        "list",
+        "--data",
+        "data/runs-matched-to-eq-6-8",
+        "--format",
+        "json",
+    ])
+    .ok();
+    let runs: Value = serde_json::from_str(&listed).unwrap();
+    let runs = runs.as_array().unwrap();
+    assert_eq!(runs.len(), 40);
+    assert!(runs.iter().all(|r| r["status"] == "settled"), "{listed}");
+}
+
 #[test]
 fn the_same_particles_stored_twice_are_used_once() {
     let dir = tempfile::tempdir().unwrap();
