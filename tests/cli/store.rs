@@ -266,13 +266,18 @@ fn eq_6_8_thesis(diameter_m: f64, field_v_per_m: f64) -> f64 {
 /// coefficients): how many lie within 15 %, and the largest miss.
 fn against_eq_6_8(store: &str) -> (usize, usize, f64) {
     let out = dustcake(&["calibrate", "--data", store, "--format", "json"]).ok();
-    let json: Value = serde_json::from_str(&out).unwrap();
-    let points = json["packing_fraction_against_eq_6_8"].as_array().unwrap();
+    let json: Value = serde_json::from_str(&out).expect("calibrate --format json is JSON");
+    let points = json["packing_fraction_against_eq_6_8"]
+        .as_array()
+        .expect("a list of points");
     let errors: Vec<f64> = points
         .iter()
         .map(|p| {
-            let model = eq_6_8_thesis(p["diameter_m"].as_f64().unwrap(), p["field_v_per_m"].as_f64().unwrap());
-            p["packing_fraction"].as_f64().unwrap() / model - 1.0
+            let model = eq_6_8_thesis(
+                p["diameter_m"].as_f64().expect("diameter_m"),
+                p["field_v_per_m"].as_f64().expect("field_v_per_m"),
+            );
+            p["packing_fraction"].as_f64().expect("packing_fraction") / model - 1.0
         })
         .collect();
     let inside = errors.iter().filter(|e| e.abs() <= 0.15).count();
