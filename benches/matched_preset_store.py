@@ -21,6 +21,7 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import weak_field_sensitivity as wfs  # noqa: E402  (shared run, preset and analysis helpers)
+from dem_validation import eq_6_9  # noqa: E402  (Eq. 6.9 with the thesis coefficients)
 
 LABEL = "rolling friction 0.005, field cut-off 5 %"
 PRESET = os.path.join(wfs.ROOT, "presets", "dem", "matched-to-eq-6-8.toml")
@@ -41,12 +42,6 @@ def preset_changes():
 def calibrate(store):
     out = subprocess.run([wfs.BIN, "calibrate", "--data", store, "--format", "json"], check=True, capture_output=True, text=True)
     return json.loads(out.stdout)
-
-
-def eq_6_9(rho):
-    """Eq. 6.9 with the thesis coefficients, at the measured packing fraction."""
-    z0, m, n = 2.056, 156.609, 52.802
-    return z0 * (1 + m * rho**4) / (1 + n * rho**4)
 
 
 def stats(errors):
