@@ -18,6 +18,7 @@ import shutil
 import subprocess
 import sys
 import time
+import tomllib
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import weak_field_sensitivity as wfs  # noqa: E402  (shared run, preset and analysis helpers)
@@ -31,8 +32,6 @@ OUT = os.path.join(wfs.ROOT, "data", "validation", "matched-preset-store.md")
 
 def preset_changes():
     """The preset's [material] values, as `dem run` flags (the preset is the reference)."""
-    import tomllib
-
     with open(PRESET, "rb") as f:
         material = tomllib.load(f)["material"]
     assert set(material) == {"rolling_friction", "vdw_field_cutoff_fraction"}, material

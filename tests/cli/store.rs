@@ -288,7 +288,8 @@ fn against_eq_6_8(store: &str) -> (usize, usize, f64) {
 /// the thesis's defaults (`data/runs`) miss Eq. 6.8's +-15 % at 14 of them,
 /// in the weak-field corner; the same scenes rerun with the matched preset
 /// (`data/runs-matched-to-eq-6-8`) meet it at all but (1 um, 5e4 V/m).
-/// Every matched run settled, and the store's files match their checksums.
+/// Every matched run settled, and all 40 are usable (the calibration takes
+/// them all; `runs verify` checks their checksums, outside the suite).
 #[test]
 fn the_matched_store_meets_eq_6_8_where_the_defaults_miss() {
     let (n, inside, worst) = against_eq_6_8("data/runs");
