@@ -504,22 +504,115 @@ pub fn run_bar(quiet: bool) -> indicatif::ProgressBar {
     let bar = if quiet {
         indicatif::ProgressBar::hidden()
     } else {
-        indicatif::ProgressBar::new(1000)
+        indicatif::ProgressBar::new(BAR_LENGTH)
     };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] eta {eta} {msg}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
+    bar.set_style(bar_style(RunPhase::Falling));
     bar
+}
+
+/// Positions on a run's bar.
+const BAR_LENGTH: u64 = 1000;
+
+/// What a run is doing, as its bar shows it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RunPhase {
+    /// Particles are still falling (or a fixed number of steps is under
+    /// way): the bar's ETA stands on the expected time.
+    Falling,
+    /// Everything is down, or the expected time has passed: the end
+    /// depends on when the packing comes to rest, which nothing predicts,
+    /// so the bar gives the settling test's state and the cap instead of an
+    /// ETA.
+    Settling,
+}
+
+fn bar_style(phase: RunPhase) -> indicatif::ProgressStyle {
+    let template = match phase {
+        RunPhase::Falling => "{elapsed_precise} [{bar:30}] eta {eta} {wide_msg}",
+        RunPhase::Settling => "{elapsed_precise} {wide_msg}",
+    };
+    indicatif::ProgressStyle::with_template(template).unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+}
+
+/// The phase a report shows. A run of fixed steps counts its steps and
+/// never settles; otherwise the run is settling once every particle is
+/// down or the expected time is up, and stays so (`was_settling`) when a
+/// particle bounces free again.
+pub fn run_phase(p: &crate::dem::Progress, was_settling: bool) -> RunPhase {
+    let down = p.deposited == p.particles || p.expected_fraction >= 1.0;
+    if p.step_limit.is_none() && (down || was_settling) {
+        RunPhase::Settling
+    } else {
+        RunPhase::Falling
+    }
+}
+
+/// The bar's fraction done: of the steps asked for, or of the expected
+/// time (full once settling).
+pub fn run_fraction(p: &crate::dem::Progress, phase: RunPhase) -> f64 {
+    match (p.step_limit, phase) {
+        (Some(limit), _) => (p.steps as f64 / limit.max(1) as f64).min(1.0),
+        (None, RunPhase::Settling) => 1.0,
+        (None, RunPhase::Falling) => p.expected_fraction.min(1.0),
+    }
+}
+
+/// The bar's line. While settling it says what the run waits for (the
+/// fastest particle below the settle speed for so many steps in a row)
+/// and the latest it can end: the simulated-time cap, and how much wall
+/// time that is at the pace so far (`elapsed` since the run began).
+pub fn progress_message(p: &crate::dem::Progress, phase: RunPhase, elapsed: std::time::Duration) -> String {
+    if phase == RunPhase::Falling {
+        return format!(
+            "t = {:.3e} s, {}/{} deposited, KE {:.2e} J, v_max {:.2e} m/s",
+            p.simulated_time_s, p.deposited, p.particles, p.kinetic_energy_j, p.max_speed_m_per_s
+        );
+    }
+    let pace = p.simulated_time_s / elapsed.as_secs_f64().max(1e-9);
+    let left_s = (p.max_time_s - p.simulated_time_s).max(0.0) / pace.max(1e-300);
+    let down = if p.deposited < p.particles {
+        format!(", {}/{} deposited", p.deposited, p.particles)
+    } else {
+        String::new()
+    };
+    format!(
+        "settling, at most {} more: v_max {:.2e} m/s (calm below {:.2e} for {}/{} steps), cap t = {:.3e} s{down}",
+        rounded_up(left_s),
+        p.max_speed_m_per_s,
+        p.settle_speed_m_per_s,
+        p.calm_steps,
+        p.settle_steps,
+        p.max_time_s,
+    )
+}
+
+/// A wall-time bound in the largest unit that keeps it at or above 1,
+/// rounded up to two significant figures (`47 s`, `25 min`, `1.5 h`): a
+/// bound should not read more exact than the pace it stands on.
+fn rounded_up(seconds: f64) -> String {
+    let &(unit, factor) = units::TIME_DISPLAY
+        .iter()
+        .find(|(_, factor)| seconds >= *factor)
+        .unwrap_or(&("s", 1.0));
+    let scaled = seconds / factor;
+    if !scaled.is_finite() || scaled <= 0.0 {
+        return format!("0 {unit}");
+    }
+    let step = 10f64.powf(scaled.log10().floor() - 1.0);
+    let value = (scaled / step).ceil() * step;
+    let decimals = (-(step.log10().round()) as i32).max(0) as usize;
+    format!("{value:.decimals$} {unit}")
 }
 
 /// Shows a run's progress on its bar.
 pub fn show_progress(bar: &indicatif::ProgressBar, p: &crate::dem::Progress) {
-    bar.set_position((1000.0 * p.expected_fraction) as u64);
-    bar.set_message(format!(
-        "t = {:.3e} s, {}/{} deposited, KE {:.2e} J, v_max {:.2e} m/s",
-        p.simulated_time_s, p.deposited, p.particles, p.kinetic_energy_j, p.max_speed_m_per_s
-    ));
+    let was_settling = p.step_limit.is_none() && bar.position() >= BAR_LENGTH;
+    let phase = run_phase(p, was_settling);
+    bar.set_message(progress_message(p, phase, bar.elapsed()));
+    bar.set_position((BAR_LENGTH as f64 * run_fraction(p, phase)) as u64);
+    if phase == RunPhase::Settling && !was_settling {
+        bar.set_style(bar_style(phase));
+    }
 }
 
 /// A cancellation flag set by Ctrl-C.
@@ -598,6 +691,86 @@ mod tests {
     use super::*;
     use clap::Parser;
     use std::collections::BTreeMap;
+
+    /// A report of a 3500-particle run that is not of fixed steps.
+    fn report(deposited: usize, expected_fraction: f64) -> crate::dem::Progress {
+        crate::dem::Progress {
+            steps: 100_000,
+            simulated_time_s: 0.01,
+            deposited,
+            particles: 3500,
+            kinetic_energy_j: 1e-15,
+            max_speed_m_per_s: 3.2e-5,
+            expected_fraction,
+            step_limit: None,
+            settle_speed_m_per_s: 8e-6,
+            calm_steps: 120,
+            settle_steps: 2000,
+            max_time_s: 0.31,
+        }
+    }
+
+    #[test]
+    fn a_run_settles_once_everything_is_down_or_the_expected_time_is_up_and_stays_so() {
+        assert_eq!(run_phase(&report(3000, 0.5), false), RunPhase::Falling);
+        assert_eq!(run_phase(&report(3500, 0.5), false), RunPhase::Settling);
+        assert_eq!(run_phase(&report(3400, 1.0), false), RunPhase::Settling);
+        // A particle that bounces free again does not send the bar back.
+        assert_eq!(run_phase(&report(3499, 0.7), true), RunPhase::Settling);
+        // A run of fixed steps counts its steps whatever lies on the plate.
+        let fixed = crate::dem::Progress {
+            step_limit: Some(400_000),
+            ..report(3500, 1.0)
+        };
+        assert_eq!(run_phase(&fixed, true), RunPhase::Falling);
+        assert!((run_fraction(&fixed, RunPhase::Falling) - 0.25).abs() < 1e-12);
+        assert!((run_fraction(&report(3000, 0.4), RunPhase::Falling) - 0.4).abs() < 1e-12);
+        assert_eq!(
+            run_fraction(&report(3500, 0.4), RunPhase::Settling).to_bits(),
+            1f64.to_bits()
+        );
+    }
+
+    #[test]
+    fn a_settling_run_shows_its_settle_test_and_the_latest_it_can_end() {
+        // 0.01 s simulated in 10 s of wall: the 0.30 s to the cap take at
+        // most 300 s more at that pace.
+        let message = progress_message(
+            &report(3500, 1.0),
+            RunPhase::Settling,
+            std::time::Duration::from_secs(10),
+        );
+        assert_eq!(
+            message,
+            "settling, at most 5.0 min more: v_max 3.20e-5 m/s (calm below 8.00e-6 for 120/2000 steps), \
+             cap t = 3.100e-1 s"
+        );
+        let loose = progress_message(
+            &report(3499, 1.0),
+            RunPhase::Settling,
+            std::time::Duration::from_secs(10),
+        );
+        assert!(loose.ends_with(", 3499/3500 deposited"), "{loose}");
+        let falling = progress_message(
+            &report(1200, 0.3),
+            RunPhase::Falling,
+            std::time::Duration::from_secs(10),
+        );
+        assert_eq!(
+            falling,
+            "t = 1.000e-2 s, 1200/3500 deposited, KE 1.00e-15 J, v_max 3.20e-5 m/s"
+        );
+    }
+
+    #[test]
+    fn a_wall_time_bound_is_rounded_up_to_two_figures_in_a_readable_unit() {
+        assert_eq!(rounded_up(46.71), "47 s");
+        assert_eq!(rounded_up(60.0), "1.0 min");
+        assert_eq!(rounded_up(1500.0), "25 min");
+        assert_eq!(rounded_up(5350.0), "1.5 h");
+        assert_eq!(rounded_up(0.5), "500 ms");
+        assert_eq!(rounded_up(0.0), "0 s");
+    }
 
     #[derive(Parser)]
     struct Wrapper {

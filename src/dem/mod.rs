@@ -159,8 +159,21 @@ pub struct Progress {
     pub max_speed_m_per_s: f64,
     /// Fraction of the expected simulated time done (a rough ETA basis:
     /// the expected time is the free-fall time of the top particle plus the
-    /// settling hold).
+    /// settling hold). It says when the cloud should be down, not when the
+    /// packing will be still: the validation grid's runs (default run
+    /// control) ended at 1.1 to 4 times the expected time, and one had not
+    /// ended at 2.7 times; only `max_time_s` bounds a run.
     pub expected_fraction: f64,
+    /// The steps asked for, when the run is of a fixed number of steps.
+    pub step_limit: Option<u64>,
+    /// Speed the fastest particle must stay below to count as calm [m/s].
+    pub settle_speed_m_per_s: f64,
+    /// Steps in a row so far with every particle deposited and calm.
+    pub calm_steps: u64,
+    /// Calm steps in a row that end the run as settled.
+    pub settle_steps: u64,
+    /// Simulated time at which the run ends as not settled [s].
+    pub max_time_s: f64,
 }
 
 /// One sample of the run's history.
@@ -831,6 +844,11 @@ impl Simulation {
             kinetic_energy_j: self.kinetic_energy_j,
             max_speed_m_per_s: self.max_speed_m_per_s,
             expected_fraction: (self.time_s / self.constants.expected_time_s).min(1.0),
+            step_limit: None,
+            settle_speed_m_per_s: self.constants.settle_speed,
+            calm_steps: self.calm_steps,
+            settle_steps: self.scene.run.settle_steps,
+            max_time_s: self.constants.max_time_s,
         }
     }
 

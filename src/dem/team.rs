@@ -914,6 +914,11 @@ fn steps(
                     kinetic_energy_j: clock.kinetic_energy_j,
                     max_speed_m_per_s: clock.max_speed_m_per_s,
                     expected_fraction: (clock.time_s / team.constants.expected_time_s).min(1.0),
+                    step_limit: fixed_steps,
+                    settle_speed_m_per_s: team.constants.settle_speed,
+                    calm_steps: clock.calm_steps,
+                    settle_steps: team.settle_steps,
+                    max_time_s: team.constants.max_time_s,
                 });
                 shared.cancelled.store(r.cancel.load(RELAXED), RELAXED);
             }

@@ -768,13 +768,24 @@ fn a_short_run_deposits_particles_and_reports_progress() {
     scene.field.field_v_per_m = 1e6;
     let mut sim = Simulation::new(scene).unwrap();
     let cancel = AtomicBool::new(false);
-    let mut reports = 0;
+    let mut reports = Vec::new();
     let mut history = Vec::new();
     let status = sim
-        .run(Some(20_000), 1000, &cancel, &mut |_| reports += 1, &mut history)
+        .run(Some(20_000), 1000, &cancel, &mut |p| reports.push(*p), &mut history)
         .unwrap();
     assert_eq!(status, RunStatus::StepsDone);
-    assert_eq!(reports, 20);
+    assert_eq!(reports.len(), 20);
+    // Each report says how far the run is and what it waits for: the steps
+    // asked for, and the settle test and the cap of the scene's run control.
+    let last = reports[19];
+    assert_eq!((last.steps, last.step_limit), (20_000, Some(20_000)));
+    assert_eq!(last.settle_steps, 2000);
+    assert_eq!(
+        last.settle_speed_m_per_s.to_bits(),
+        sim.constants.settle_speed.to_bits()
+    );
+    assert_eq!(last.max_time_s.to_bits(), sim.constants.max_time_s.to_bits());
+    assert_eq!(sim.progress().calm_steps, last.calm_steps);
     assert!(sim.deposited > 0, "some particles reached the packing");
     assert!(
         sim.particles.position.iter().all(|p| p[1] > 0.0),
@@ -785,6 +796,37 @@ fn a_short_run_deposits_particles_and_reports_progress() {
     assert_eq!(
         sim.run(None, 10, &cancel, &mut |_| {}, &mut history).unwrap(),
         RunStatus::Cancelled
+    );
+}
+
+#[test]
+fn a_run_settles_once_every_particle_is_down_and_calm_for_the_settle_steps() {
+    let mut scene = DemScene::default();
+    scene.particles = 100;
+    scene.run.settle_steps = 500;
+    let mut sim = Simulation::new(scene).unwrap();
+    let cancel = AtomicBool::new(false);
+    let mut reports = Vec::new();
+    let status = sim
+        .run(None, 100, &cancel, &mut |p| reports.push(*p), &mut Vec::new())
+        .unwrap();
+    assert_eq!(status, RunStatus::Settled);
+    assert_eq!(sim.deposited, 100);
+    assert!(sim.max_speed_m_per_s < sim.constants.settle_speed);
+    // The calm count is what the reports show: it runs only while every
+    // particle is down and below the settle speed, and the run ends in the
+    // step it reaches 500, so the last report (every 100 steps) has 401-500.
+    let last = reports.last().unwrap();
+    assert!((401..=500).contains(&last.calm_steps), "{}", last.calm_steps);
+    assert_eq!(last.step_limit, None);
+    for r in &reports {
+        if r.calm_steps > 0 {
+            assert!(r.deposited == r.particles && r.max_speed_m_per_s < r.settle_speed_m_per_s);
+        }
+    }
+    assert!(
+        reports.iter().any(|r| r.calm_steps == 0),
+        "it was not calm from the start"
     );
 }
 
