@@ -506,7 +506,15 @@ pub fn run_bar(quiet: bool) -> indicatif::ProgressBar {
     } else {
         indicatif::ProgressBar::new(BAR_LENGTH)
     };
-    bar.set_style(bar_style(RunPhase::Falling));
+    bar.set_style(bar_style(RunPhase::Falling, false));
+    bar
+}
+
+/// A run's bar among others (a sweep's), led by the run's id.
+pub fn named_run_bar(id: &str) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(BAR_LENGTH);
+    bar.set_prefix(id.to_string());
+    bar.set_style(bar_style(RunPhase::Falling, true));
     bar
 }
 
@@ -526,10 +534,12 @@ pub enum RunPhase {
     Settling,
 }
 
-fn bar_style(phase: RunPhase) -> indicatif::ProgressStyle {
-    let template = match phase {
-        RunPhase::Falling => "{elapsed_precise} [{bar:30}] eta {eta} {wide_msg}",
-        RunPhase::Settling => "{elapsed_precise} {wide_msg}",
+fn bar_style(phase: RunPhase, named: bool) -> indicatif::ProgressStyle {
+    let template = match (phase, named) {
+        (RunPhase::Falling, false) => "{elapsed_precise} [{bar:30}] eta {eta} {wide_msg}",
+        (RunPhase::Settling, false) => "{elapsed_precise} {wide_msg}",
+        (RunPhase::Falling, true) => "{prefix:28} [{bar:20}] {elapsed} eta {eta} {wide_msg}",
+        (RunPhase::Settling, true) => "{prefix:28} {elapsed} {wide_msg}",
     };
     indicatif::ProgressStyle::with_template(template).unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
 }
@@ -608,11 +618,13 @@ fn rounded_up(seconds: f64) -> String {
 pub fn show_progress(bar: &indicatif::ProgressBar, p: &crate::dem::Progress) {
     let was_settling = p.step_limit.is_none() && bar.position() >= BAR_LENGTH;
     let phase = run_phase(p, was_settling);
+    // The style first (it does not draw), then the message: a draw between
+    // them would show the new line in the old style or the other way round.
+    if phase == RunPhase::Settling && !was_settling {
+        bar.set_style(bar_style(phase, !bar.prefix().is_empty()));
+    }
     bar.set_message(progress_message(p, phase, bar.elapsed()));
     bar.set_position((BAR_LENGTH as f64 * run_fraction(p, phase)) as u64);
-    if phase == RunPhase::Settling && !was_settling {
-        bar.set_style(bar_style(phase));
-    }
 }
 
 /// A cancellation flag set by Ctrl-C.

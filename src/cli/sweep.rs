@@ -175,12 +175,7 @@ pub fn run(args: &SweepArgs, out: &mut impl Write) -> anyhow::Result<Outcome> {
                     }
                     let k = next.fetch_add(1, Ordering::SeqCst);
                     let Some(&(planned, replace)) = todo.get(k) else { break };
-                    let bar = bars.insert_before(&overall, super::dem::run_bar(false));
-                    bar.set_prefix(planned.id.clone());
-                    bar.set_style(
-                        indicatif::ProgressStyle::with_template("{prefix:28} [{bar:20}] {elapsed} eta {eta} {msg}")
-                            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-                    );
+                    let bar = bars.insert_before(&overall, super::dem::named_run_bar(&planned.id));
                     let result = one(root, planned, replace, args.threads, &cancel, &bar);
                     bar.finish_and_clear();
                     bars.remove(&bar);
