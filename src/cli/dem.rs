@@ -874,9 +874,9 @@ mod tests {
             ("--skin-fraction", "0.2", "run.skin_fraction", Float(0.2)),
             (
                 "--settle-speed-fraction",
-                "0.01",
+                "0.002",
                 "run.settle_speed_fraction",
-                Float(0.01),
+                Float(0.002),
             ),
             ("--settle-steps", "500", "run.settle_steps", Integer(500)),
             ("--max-time-factor", "10", "run.max_time_factor", Float(10.0)),

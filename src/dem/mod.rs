@@ -160,9 +160,10 @@ pub struct Progress {
     /// Fraction of the expected simulated time done (a rough ETA basis:
     /// the expected time is the free-fall time of the top particle plus the
     /// settling hold). It says when the cloud should be down, not when the
-    /// packing will be still: the validation grid's runs (default run
-    /// control) ended at 1.1 to 4 times the expected time, and one had not
-    /// ended at 2.7 times; only `max_time_s` bounds a run.
+    /// packing will be still: the validation grid's runs ended at 0.84 to
+    /// 1.8 times the expected time with the default settle test (1 %), and
+    /// at 1.1 to 4 times, one not at all by 2.7, with 0.1 %; only
+    /// `max_time_s` bounds a run.
     pub expected_fraction: f64,
     /// The steps asked for, when the run is of a fixed number of steps.
     pub step_limit: Option<u64>,

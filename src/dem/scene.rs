@@ -182,7 +182,11 @@ pub struct RunControl {
     /// Verlet skin as a fraction of the median diameter.
     pub skin_fraction: f64,
     /// Settled when the fastest particle stays below this fraction of the
-    /// characteristic impact speed `sqrt(2 a_E 10 d)` ...
+    /// characteristic impact speed `sqrt(2 a_E 10 d)` ... The default is 1 %:
+    /// on the validation grid's nine scenes (1, 10, 100 um x 1e4, 1e5, 1e6
+    /// V/m, same seed) 0.1 % gave the same packing fraction and coordination
+    /// to four figures and took 1.0-2.6 times the steps, and (1 um, 1e4 V/m)
+    /// had not reached it after 2.4 million steps (data/validation/README.md).
     pub settle_speed_fraction: f64,
     /// ... for this many time steps, with every particle in contact.
     pub settle_steps: u64,
@@ -199,7 +203,7 @@ impl Default for RunControl {
         RunControl {
             time_step_fraction: 0.2,
             skin_fraction: 0.1,
-            settle_speed_fraction: 1e-3,
+            settle_speed_fraction: 1e-2,
             settle_steps: 2000,
             max_time_factor: 40.0,
             max_overlap_fraction: 0.4,
