@@ -627,6 +627,22 @@ pub fn show_progress(bar: &indicatif::ProgressBar, p: &crate::dem::Progress) {
     bar.set_position((BAR_LENGTH as f64 * run_fraction(p, phase)) as u64);
 }
 
+/// The packing's structure in one line, as `run.toml` stores it (so the
+/// user need not run `analyze` for the two numbers a run is for).
+pub fn measurement_summary(m: &store::Measurements) -> String {
+    let conductivity = m
+        .sigma_eff_10d_relative
+        .map(|s| format!("; sigma_eff/sigma_m {} for a cake 10 d deep", units::Sci(s)))
+        .unwrap_or_default();
+    format!(
+        "packing fraction {:.4} and coordination number {:.3} in the core of a packing {} high (2 d left out at the \
+         plate and below the top){conductivity}",
+        m.packing_fraction,
+        m.coordination_number,
+        units::Pretty(m.height_m, units::LENGTH_DISPLAY)
+    )
+}
+
 /// A cancellation flag set by Ctrl-C.
 pub fn cancel_on_ctrl_c() -> Arc<AtomicBool> {
     let cancel = Arc::new(AtomicBool::new(false));
@@ -689,6 +705,9 @@ fn run_one(args: &DemRunArgs, out: &mut impl Write) -> anyhow::Result<Outcome> {
         workers_sentence(run.threads, threads),
         args.out.display()
     )?;
+    if let Some(m) = &manifest.measurements {
+        writeln!(out, "{}", measurement_summary(m))?;
+    }
     if let Some(reason) = &manifest.measurement_error {
         eprintln!("dustcake: no measurements stored: {reason}");
     }

@@ -181,6 +181,44 @@ fn the_same_seed_reruns_bit_identically_and_the_initial_file_is_used() {
 }
 
 #[test]
+fn a_settled_run_prints_the_structure_it_stored() {
+    // A strong field packs 400 spheres in a 6 d box in a few thousand steps.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dustcake_in(
+        Some(dir.path()),
+        &[
+            "dem",
+            "run",
+            "--particles",
+            "400",
+            "--box-side",
+            "6",
+            "--field",
+            "1e6V/m",
+            "--quiet",
+            "--out",
+            "run",
+        ],
+    )
+    .ok();
+    assert!(out.starts_with("settled after"), "{out}");
+    let record: toml::Value = toml::from_str(&read(&dir.path().join("run/run.toml"))).unwrap();
+    let m = &record["measurements"];
+    let (rho, z) = (
+        m["packing_fraction"].as_float().unwrap(),
+        m["coordination_number"].as_float().unwrap(),
+    );
+    assert!((0.3..0.7).contains(&rho), "a dense strong-field packing: {rho}");
+    let line = out.lines().nth(1).unwrap_or_default();
+    assert!(
+        line.starts_with(&format!(
+            "packing fraction {rho:.4} and coordination number {z:.3} in the core of a packing "
+        )),
+        "{out}"
+    );
+}
+
+#[test]
 fn ctrl_c_cancels_and_leaves_a_whole_folder_marked_cancelled() {
     let dir = tempfile::tempdir().unwrap();
     let mut child = Command::new(env!("CARGO_BIN_EXE_dustcake"))
