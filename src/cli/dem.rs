@@ -14,7 +14,7 @@ use clap::{Args, Subcommand, ValueEnum};
 
 use super::Outcome;
 use crate::analysis::Packing;
-use crate::dem::{DemError, DemScene, FieldShape, HistorySample, RollingLoad, Simulation, SizeDistribution};
+use crate::dem::{DemError, DemScene, FieldShape, HistorySample, RollingLoad, RunStatus, Simulation, SizeDistribution};
 use crate::store;
 use crate::units;
 
@@ -627,6 +627,28 @@ pub fn show_progress(bar: &indicatif::ProgressBar, p: &crate::dem::Progress) {
     bar.set_position((BAR_LENGTH as f64 * run_fraction(p, phase)) as u64);
 }
 
+/// Why a run ended as not settled, and what it stands on: the cap came
+/// first, with the settle test's state at the end (deposited, the fastest
+/// particle against the settle speed), and what to change.
+pub fn not_settled_sentence(sim: &Simulation) -> String {
+    let c = &sim.constants;
+    let particles = sim.particles.len();
+    let down = if sim.deposited < particles {
+        format!("{} of {particles} particles were in the packing", sim.deposited)
+    } else {
+        format!("all {particles} particles were in the packing")
+    };
+    format!(
+        "the cap of {} free-fall times (t = {:.4e} s) came first: {down}, and the fastest moved at {:.2e} m/s \
+         against the settle speed {:.2e} m/s; the packing is stored as it stood, marked not settled \
+         (--max-time-factor raises the cap)",
+        units::Sci(sim.scene.run.max_time_factor),
+        c.max_time_s,
+        sim.max_speed_m_per_s,
+        c.settle_speed,
+    )
+}
+
 /// The packing's structure in one line, as `run.toml` stores it (so the
 /// user need not run `analyze` for the two numbers a run is for).
 pub fn measurement_summary(m: &store::Measurements) -> String {
@@ -705,6 +727,9 @@ fn run_one(args: &DemRunArgs, out: &mut impl Write) -> anyhow::Result<Outcome> {
         workers_sentence(run.threads, threads),
         args.out.display()
     )?;
+    if run.status == RunStatus::NotSettled.name() {
+        writeln!(out, "{}", not_settled_sentence(&run.sim))?;
+    }
     if let Some(m) = &manifest.measurements {
         writeln!(out, "{}", measurement_summary(m))?;
     }

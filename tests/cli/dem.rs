@@ -219,6 +219,39 @@ fn a_settled_run_prints_the_structure_it_stored() {
 }
 
 #[test]
+fn a_run_the_cap_stops_says_why_and_keeps_its_packing_marked_not_settled() {
+    // Half a free-fall time of the top particle: the cloud is still coming
+    // down when the cap ends the run.
+    let dir = tempfile::tempdir().unwrap();
+    let run = dustcake_in(
+        Some(dir.path()),
+        &[
+            "dem",
+            "run",
+            "--particles",
+            "300",
+            "--max-time-factor",
+            "0.5",
+            "--quiet",
+            "--out",
+            "run",
+        ],
+    );
+    assert_eq!(run.status, Some(1), "a partial result: {}", run.stderr);
+    assert!(run.stdout.starts_with("not-settled after"), "{}", run.stdout);
+    let why = run.stdout.lines().nth(1).unwrap_or_default();
+    assert!(
+        why.starts_with("the cap of 0.5 free-fall times (t = ")
+            && why.contains(" of 300 particles were in the packing"),
+        "{}",
+        run.stdout
+    );
+    assert!(why.contains("--max-time-factor raises the cap"), "{why}");
+    let record: toml::Value = toml::from_str(&read(&dir.path().join("run/run.toml"))).unwrap();
+    assert_eq!(record["status"].as_str(), Some("not-settled"));
+}
+
+#[test]
 fn ctrl_c_cancels_and_leaves_a_whole_folder_marked_cancelled() {
     let dir = tempfile::tempdir().unwrap();
     let mut child = Command::new(env!("CARGO_BIN_EXE_dustcake"))
