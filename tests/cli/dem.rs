@@ -19,14 +19,20 @@ fn read_gz(path: &std::path::Path) -> String {
     text
 }
 
+/// `dustcake dem run ARGS --quiet --out run` in `dir`.
+fn dem_run(dir: &std::path::Path, args: &[&str]) -> crate::common::Run {
+    let mut argv = vec!["dem", "run"];
+    argv.extend_from_slice(args);
+    argv.extend(["--quiet", "--out", "run"]);
+    dustcake_in(Some(dir), &argv)
+}
+
 #[test]
 fn a_fixed_step_run_writes_the_documented_folder() {
     let dir = tempfile::tempdir().unwrap();
-    let out = dustcake_in(
-        Some(dir.path()),
+    let out = dem_run(
+        dir.path(),
         &[
-            "dem",
-            "run",
             "--particles",
             "80",
             "--field",
@@ -35,9 +41,6 @@ fn a_fixed_step_run_writes_the_documented_folder() {
             "300",
             "--threads",
             "2",
-            "--quiet",
-            "--out",
-            "run",
         ],
     )
     .ok();
@@ -184,21 +187,9 @@ fn the_same_seed_reruns_bit_identically_and_the_initial_file_is_used() {
 fn a_settled_run_prints_the_structure_it_stored() {
     // A strong field packs 400 spheres in a 6 d box in a few thousand steps.
     let dir = tempfile::tempdir().unwrap();
-    let out = dustcake_in(
-        Some(dir.path()),
-        &[
-            "dem",
-            "run",
-            "--particles",
-            "400",
-            "--box-side",
-            "6",
-            "--field",
-            "1e6V/m",
-            "--quiet",
-            "--out",
-            "run",
-        ],
+    let out = dem_run(
+        dir.path(),
+        &["--particles", "400", "--box-side", "6", "--field", "1e6V/m"],
     )
     .ok();
     assert!(out.starts_with("settled after"), "{out}");
@@ -223,20 +214,7 @@ fn a_run_the_cap_stops_says_why_and_keeps_its_packing_marked_not_settled() {
     // Half a free-fall time of the top particle: the cloud is still coming
     // down when the cap ends the run.
     let dir = tempfile::tempdir().unwrap();
-    let run = dustcake_in(
-        Some(dir.path()),
-        &[
-            "dem",
-            "run",
-            "--particles",
-            "300",
-            "--max-time-factor",
-            "0.5",
-            "--quiet",
-            "--out",
-            "run",
-        ],
-    );
+    let run = dem_run(dir.path(), &["--particles", "300", "--max-time-factor", "0.5"]);
     assert_eq!(run.status, Some(1), "a partial result: {}", run.stderr);
     assert!(run.stdout.starts_with("not-settled after"), "{}", run.stdout);
     let why = run.stdout.lines().nth(1).unwrap_or_default();
