@@ -580,13 +580,15 @@ pub fn progress_message(p: &crate::dem::Progress, phase: RunPhase, elapsed: std:
     }
     let pace = p.simulated_time_s / elapsed.as_secs_f64().max(1e-9);
     let left_s = (p.max_time_s - p.simulated_time_s).max(0.0) / pace.max(1e-300);
-    let down = if p.deposited < p.particles {
-        format!(", {}/{} deposited", p.deposited, p.particles)
+    // Past the expected time with particles still in the air (a slow
+    // tail, or one bounced free), the run is not settling yet.
+    let (label, down) = if p.deposited < p.particles {
+        ("coming down", format!(", {}/{} deposited", p.deposited, p.particles))
     } else {
-        String::new()
+        ("settling", String::new())
     };
     format!(
-        "settling, at most {} more: v_max {:.2e} m/s (calm below {:.2e} for {}/{} steps), cap t = {:.3e} s{down}",
+        "{label}, at most {} more: v_max {:.2e} m/s (calm below {:.2e} for {}/{} steps), cap t = {:.3e} s{down}",
         rounded_up(left_s),
         p.max_speed_m_per_s,
         p.settle_speed_m_per_s,
@@ -806,7 +808,10 @@ mod tests {
             RunPhase::Settling,
             std::time::Duration::from_secs(10),
         );
-        assert!(loose.ends_with(", 3499/3500 deposited"), "{loose}");
+        assert!(
+            loose.starts_with("coming down, at most 5.0 min more: ") && loose.ends_with(", 3499/3500 deposited"),
+            "{loose}"
+        );
         let falling = progress_message(
             &report(1200, 0.3),
             RunPhase::Falling,
