@@ -579,7 +579,11 @@ pub fn progress_message(p: &crate::dem::Progress, phase: RunPhase, elapsed: std:
         );
     }
     let pace = p.simulated_time_s / elapsed.as_secs_f64().max(1e-9);
-    let left_s = (p.max_time_s - p.simulated_time_s).max(0.0) / pace.max(1e-300);
+    let left_s = if pace > 0.0 {
+        (p.max_time_s - p.simulated_time_s).max(0.0) / pace
+    } else {
+        f64::INFINITY
+    };
     // Past the expected time with particles still in the air (a slow
     // tail, or one bounced free), the run is not settling yet.
     let (label, down) = if p.deposited < p.particles {
@@ -600,16 +604,20 @@ pub fn progress_message(p: &crate::dem::Progress, phase: RunPhase, elapsed: std:
 
 /// A wall-time bound in the largest unit that keeps it at or above 1,
 /// rounded up to two significant figures (`47 s`, `25 min`, `1.5 h`): a
-/// bound should not read more exact than the pace it stands on.
+/// bound should not read more exact than the pace it stands on. Anything
+/// up to a second is `1 s`.
 fn rounded_up(seconds: f64) -> String {
+    if !seconds.is_finite() {
+        return "an unknown time".to_string();
+    }
+    if seconds <= 1.0 {
+        return "1 s".to_string();
+    }
     let &(unit, factor) = units::TIME_DISPLAY
         .iter()
         .find(|(_, factor)| seconds >= *factor)
         .unwrap_or(&("s", 1.0));
     let scaled = seconds / factor;
-    if !scaled.is_finite() || scaled <= 0.0 {
-        return format!("0 {unit}");
-    }
     let step = 10f64.powf(scaled.log10().floor() - 1.0);
     let value = (scaled / step).ceil() * step;
     let decimals = (-(step.log10().round()) as i32).max(0) as usize;
@@ -829,8 +837,10 @@ mod tests {
         assert_eq!(rounded_up(60.0), "1.0 min");
         assert_eq!(rounded_up(1500.0), "25 min");
         assert_eq!(rounded_up(5350.0), "1.5 h");
-        assert_eq!(rounded_up(0.5), "500 ms");
-        assert_eq!(rounded_up(0.0), "0 s");
+        assert_eq!(rounded_up(1.5), "1.5 s");
+        assert_eq!(rounded_up(0.5), "1 s");
+        assert_eq!(rounded_up(0.0), "1 s");
+        assert_eq!(rounded_up(f64::INFINITY), "an unknown time");
     }
 
     #[derive(Parser)]
