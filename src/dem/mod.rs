@@ -158,8 +158,9 @@ pub struct Progress {
     /// Fastest particle [m/s].
     pub max_speed_m_per_s: f64,
     /// Fraction of the expected simulated time done (a rough ETA basis:
-    /// the expected time is the free-fall time of the top particle plus the
-    /// settling hold). It says when the cloud should be down, not when the
+    /// the expected time is the free-fall time of the top particle under
+    /// the weakest field in the box, plus the settling hold, and at most the
+    /// cap). It says when the cloud should be down, not when the
     /// packing will be still: the validation grid's runs ended at 0.84 to
     /// 1.8 times the expected time with the default settle test (1 %), and
     /// at 1.1 to 4 times, one not at all by 2.7, with 0.1 %; only
@@ -269,7 +270,8 @@ pub struct Constants {
     pub settle_speed: f64,
     /// Simulated-time cap [s].
     pub max_time_s: f64,
-    /// Expected simulated time (free fall of the top particle) [s].
+    /// Expected simulated time: the free fall of the top particle under the
+    /// weakest field, plus the settling hold, at most the cap [s].
     pub expected_time_s: f64,
     /// Box sides [m].
     pub side_x_m: f64,
@@ -408,6 +410,20 @@ pub fn local_field(spec: &FieldSpec, side_x: f64, side_z: f64, x: f64, z: f64) -
     e_max * centre.max(corners).max(spec.floor_fraction)
 }
 
+/// The weakest imposed field over the plate [V/m]: the least of
+/// [`local_field`] on a 129 x 129 grid of the box (its edges included).
+pub fn weakest_field(spec: &FieldSpec, side_m: f64) -> f64 {
+    if spec.shape == FieldShape::Uniform {
+        return spec.field_v_per_m;
+    }
+    const SAMPLES: usize = 129;
+    let at = |k: usize| side_m * k as f64 / (SAMPLES - 1) as f64;
+    (0..SAMPLES)
+        .flat_map(|i| (0..SAMPLES).map(move |k| (i, k)))
+        .map(|(i, k)| local_field(spec, side_m, side_m, at(i), at(k)))
+        .fold(f64::INFINITY, f64::min)
+}
+
 /// A DEM simulation in progress.
 pub struct Simulation {
     /// The scene.
@@ -538,7 +554,19 @@ impl Simulation {
         let characteristic_speed = (2.0 * acceleration * 10.0 * median).sqrt();
         let top = positions.iter().map(|p| p[1]).fold(0.0, f64::max);
         let fall_time = (2.0 * top.max(median) / acceleration).sqrt();
-        let expected_time_s = fall_time + scene.run.settle_steps as f64 * dt_s;
+        // The cloud is down when the particles under the weakest field are:
+        // the acceleration goes as E^2, so their fall takes E_max / E_min
+        // times as long (20 times under the default 5 % floor of a
+        // non-uniform field). Where some field is zero, nothing but the cap
+        // ends the run.
+        let weakest = weakest_field(&scene.field, side);
+        let slowest_fall = if weakest > 0.0 {
+            fall_time * e / weakest
+        } else {
+            f64::INFINITY
+        };
+        let expected_time_s =
+            (slowest_fall + scene.run.settle_steps as f64 * dt_s).min(scene.run.max_time_factor * fall_time);
         // The fastest impact: free fall from the top (physics.md: about
         // 2.5e-6 E m/s after 100 d). Five steps per Hertz contact is the least
         // that resolves it; the thesis's 1e6 V/m at 0.2 t_R gives about ten.

@@ -831,6 +831,35 @@ fn a_run_settles_once_every_particle_is_down_and_calm_for_the_settle_steps() {
 }
 
 #[test]
+fn the_expected_time_waits_for_the_particles_under_the_weakest_field() {
+    // The same start under a uniform field and under an elliptical one with
+    // the default 5 % floor: the acceleration goes as E^2, so the fall under
+    // the floor takes 1 / 0.05 = 20 times as long; the hold is the same.
+    let mut scene = DemScene::default();
+    scene.particles = 300;
+    let uniform = Simulation::new(scene.clone()).unwrap();
+    scene.field.shape = FieldShape::Elliptical;
+    scene.field.arrangement_k = 0.4;
+    scene.field.aspect_ratio = 2.0;
+    let elliptical = Simulation::new(scene.clone()).unwrap();
+    assert_eq!(
+        weakest_field(&scene.field, scene.box_side_m()).to_bits(),
+        (0.05 * scene.field.field_v_per_m).to_bits()
+    );
+    let hold = scene.run.settle_steps as f64 * uniform.constants.dt_s;
+    let fall = uniform.constants.expected_time_s - hold;
+    let slow_fall = elliptical.constants.expected_time_s - hold;
+    assert!((slow_fall / fall - 20.0).abs() < 1e-9, "{}", slow_fall / fall);
+    // Where some of the plate has no field, only the cap ends the run.
+    scene.field.floor_fraction = 0.0;
+    let unbounded = Simulation::new(scene).unwrap();
+    assert_eq!(
+        unbounded.constants.expected_time_s.to_bits(),
+        unbounded.constants.max_time_s.to_bits()
+    );
+}
+
+#[test]
 fn a_time_cap_ends_the_run_as_not_settled() {
     let mut scene = DemScene::default();
     scene.particles = 100;
