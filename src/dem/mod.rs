@@ -554,14 +554,16 @@ impl Simulation {
         let characteristic_speed = (2.0 * acceleration * 10.0 * median).sqrt();
         let top = positions.iter().map(|p| p[1]).fold(0.0, f64::max);
         let fall_time = (2.0 * top.max(median) / acceleration).sqrt();
-        // The cloud is down when the particles under the weakest field are:
-        // the acceleration goes as E^2, so their fall takes E_max / E_min
-        // times as long (20 times under the default 5 % floor of a
-        // non-uniform field). Where some field is zero, nothing but the cap
-        // ends the run.
+        // The cloud is down when its slowest particles are: the acceleration
+        // q E^2 / m goes as E^2 / R, so under the weakest field the fall
+        // takes E_max / E_min times as long (20 under the default 5 % floor
+        // of a non-uniform field), and for the largest sphere sqrt(R_max /
+        // R_median) times (1.8 at the 3-sigma end of a GSD of 1.5). Where
+        // some field is zero, nothing but the cap ends the run.
         let weakest = weakest_field(&scene.field, side);
+        let largest = particles.radius.iter().copied().fold(r_med, f64::max);
         let slowest_fall = if weakest > 0.0 {
-            fall_time * e / weakest
+            fall_time * e / weakest * (largest / r_med).sqrt()
         } else {
             f64::INFINITY
         };

@@ -831,7 +831,7 @@ fn a_run_settles_once_every_particle_is_down_and_calm_for_the_settle_steps() {
 }
 
 #[test]
-fn the_expected_time_waits_for_the_particles_under_the_weakest_field() {
+fn the_expected_time_waits_for_the_slowest_particles_to_come_down() {
     // The same start under a uniform field and under an elliptical one with
     // the default 5 % floor: the acceleration goes as E^2, so the fall under
     // the floor takes 1 / 0.05 = 20 times as long; the hold is the same.
@@ -850,6 +850,23 @@ fn the_expected_time_waits_for_the_particles_under_the_weakest_field() {
     let fall = uniform.constants.expected_time_s - hold;
     let slow_fall = elliptical.constants.expected_time_s - hold;
     assert!((slow_fall / fall - 20.0).abs() < 1e-9, "{}", slow_fall / fall);
+    // Log-normal sizes: the largest sphere falls sqrt(R_max / R_median)
+    // times as long as the median one, whose fall sets the cap.
+    let mut sized = DemScene::default();
+    sized.particles = 300;
+    sized.sizes = SizeDistribution::LogNormal {
+        median_m: 1e-5,
+        geometric_std: 1.5,
+    };
+    let poly = Simulation::new(sized.clone()).unwrap();
+    let largest = poly.particles.radius.iter().copied().fold(0.0, f64::max);
+    let median_fall = poly.constants.max_time_s / sized.run.max_time_factor;
+    let slowest = poly.constants.expected_time_s - sized.run.settle_steps as f64 * poly.constants.dt_s;
+    assert!(
+        (slowest / median_fall - (largest / 5e-6).sqrt()).abs() < 1e-9,
+        "{}",
+        slowest / median_fall
+    );
     // Where some of the plate has no field, only the cap ends the run.
     scene.field.floor_fraction = 0.0;
     let unbounded = Simulation::new(scene).unwrap();
