@@ -741,7 +741,14 @@ fn run_one(args: &DemRunArgs, out: &mut impl Write) -> anyhow::Result<Outcome> {
         writeln!(out, "{}", not_settled_sentence(&run.sim))?;
     }
     if let Some(m) = &manifest.measurements {
-        writeln!(out, "{}", measurement_summary(m))?;
+        // Only a settled packing is the packing the scene forms.
+        let stood = match run.status.as_str() {
+            "settled" => "",
+            "steps-done" => "as it stood after the steps asked for: ",
+            "cancelled" => "as it stood when cancelled: ",
+            _ => "as it stood, not settled: ",
+        };
+        writeln!(out, "{stood}{}", measurement_summary(m))?;
     }
     if let Some(reason) = &manifest.measurement_error {
         eprintln!("dustcake: no measurements stored: {reason}");
