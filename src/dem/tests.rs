@@ -7,7 +7,7 @@
 )]
 
 use super::*;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 
 const R: f64 = 5e-6;
 
@@ -767,12 +767,7 @@ fn a_short_run_deposits_particles_and_reports_progress() {
     scene.particles = 200;
     scene.field.field_v_per_m = 1e6;
     let mut sim = Simulation::new(scene).unwrap();
-    let cancel = AtomicBool::new(false);
-    let mut reports = Vec::new();
-    let mut history = Vec::new();
-    let status = sim
-        .run(Some(20_000), 1000, &cancel, &mut |p| reports.push(*p), &mut history)
-        .unwrap();
+    let (status, reports) = run_reporting(&mut sim, Some(20_000), 1000);
     assert_eq!(status, RunStatus::StepsDone);
     assert_eq!(reports.len(), 20);
     // Each report says how far the run is and what it waits for: the steps
@@ -792,11 +787,22 @@ fn a_short_run_deposits_particles_and_reports_progress() {
         "none through the plate"
     );
     // Cancelling stops at the next report.
-    cancel.store(true, Ordering::Relaxed);
+    let cancel = AtomicBool::new(true);
     assert_eq!(
-        sim.run(None, 10, &cancel, &mut |_| {}, &mut history).unwrap(),
+        sim.run(None, 10, &cancel, &mut |_| {}, &mut Vec::new()).unwrap(),
         RunStatus::Cancelled
     );
+}
+
+/// Runs `sim` (`steps` of them, or until it ends) and keeps every report,
+/// one each `every` steps.
+fn run_reporting(sim: &mut Simulation, steps: Option<u64>, every: u64) -> (RunStatus, Vec<Progress>) {
+    let cancel = AtomicBool::new(false);
+    let mut reports = Vec::new();
+    let status = sim
+        .run(steps, every, &cancel, &mut |p| reports.push(*p), &mut Vec::new())
+        .unwrap();
+    (status, reports)
 }
 
 #[test]
@@ -805,11 +811,7 @@ fn a_run_settles_once_every_particle_is_down_and_calm_for_the_settle_steps() {
     scene.particles = 100;
     scene.run.settle_steps = 500;
     let mut sim = Simulation::new(scene).unwrap();
-    let cancel = AtomicBool::new(false);
-    let mut reports = Vec::new();
-    let status = sim
-        .run(None, 100, &cancel, &mut |p| reports.push(*p), &mut Vec::new())
-        .unwrap();
+    let (status, reports) = run_reporting(&mut sim, None, 100);
     assert_eq!(status, RunStatus::Settled);
     assert_eq!(sim.deposited, 100);
     assert!(sim.max_speed_m_per_s < sim.constants.settle_speed);
