@@ -808,30 +808,25 @@ mod tests {
     fn a_settling_run_shows_its_settle_test_and_the_latest_it_can_end() {
         // 0.01 s simulated in 10 s of wall: the 0.30 s to the cap take at
         // most 300 s more at that pace.
-        let message = progress_message(
-            &report(3500, 1.0),
-            RunPhase::Settling,
-            std::time::Duration::from_secs(10),
-        );
+        let line = |deposited, expected_fraction, phase| {
+            progress_message(
+                &report(deposited, expected_fraction),
+                phase,
+                std::time::Duration::from_secs(10),
+            )
+        };
+        let message = line(3500, 1.0, RunPhase::Settling);
         assert_eq!(
             message,
             "settling, at most 5.0 min more: v_max 3.20e-5 m/s (calm below 8.00e-6 for 120/2000 steps), \
              cap t = 3.100e-1 s"
         );
-        let loose = progress_message(
-            &report(3499, 1.0),
-            RunPhase::Settling,
-            std::time::Duration::from_secs(10),
-        );
+        let loose = line(3499, 1.0, RunPhase::Settling);
         assert!(
             loose.starts_with("coming down, at most 5.0 min more: ") && loose.ends_with(", 3499/3500 deposited"),
             "{loose}"
         );
-        let falling = progress_message(
-            &report(1200, 0.3),
-            RunPhase::Falling,
-            std::time::Duration::from_secs(10),
-        );
+        let falling = line(1200, 0.3, RunPhase::Falling);
         assert_eq!(
             falling,
             "t = 1.000e-2 s, 1200/3500 deposited, KE 1.00e-15 J, v_max 3.20e-5 m/s"
