@@ -606,7 +606,7 @@ pub fn progress_message(p: &crate::dem::Progress, phase: RunPhase, elapsed: std:
 /// rounded up to two significant figures (`47 s`, `25 min`, `1.5 h`): a
 /// bound should not read more exact than the pace it stands on. Anything
 /// up to a second is `1 s`.
-fn rounded_up(seconds: f64) -> String {
+pub fn rounded_up(seconds: f64) -> String {
     if !seconds.is_finite() {
         return "an unknown time".to_string();
     }

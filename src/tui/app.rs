@@ -7,6 +7,7 @@
 
 use std::path::PathBuf;
 
+use super::dem::{DemJob, DemOutcome, DemRunning};
 use crate::deposit::{Circuit, Curve, DecayOptions, DepositionRate, Scene, simulate};
 use crate::model::{self, Coefficients, ConductivityModel, Inputs, Prediction};
 use crate::units::{self, Depth};
@@ -274,6 +275,15 @@ pub enum Action {
     SaveExists(PathBuf),
     /// Files were written (or the write failed).
     Written(Result<Vec<PathBuf>, String>),
+    /// The DEM run reports, `elapsed_s` of wall time after it started.
+    DemProgress {
+        /// The run's report.
+        progress: crate::dem::Progress,
+        /// Wall time since the start [s].
+        elapsed_s: f64,
+    },
+    /// The DEM run ended and was stored, or it could not run or be stored.
+    DemEnded(Box<Result<DemOutcome, String>>),
 }
 
 /// What the event loop must do for the state.
@@ -301,6 +311,11 @@ pub enum Effect {
         /// The predictions CSV.
         csv: String,
     },
+    /// Start a DEM run of this scene in the background; it answers with
+    /// [`Action::DemProgress`] and, once stored, [`Action::DemEnded`].
+    StartDem(Box<crate::dem::DemScene>),
+    /// Ask the DEM run to stop; it still ends with [`Action::DemEnded`].
+    CancelDem,
 }
 
 /// The whole TUI state.
@@ -330,6 +345,8 @@ pub struct App {
     pub prediction: Result<Prediction, String>,
     /// The decay curves, or why there are none.
     pub curves: Result<Vec<Curve>, String>,
+    /// The DEM run started from the jobs panel.
+    pub dem: DemJob,
     /// Set when the user quits.
     pub should_quit: bool,
 }
@@ -354,6 +371,7 @@ impl App {
             status: "Enter edits a field, ? shows the keys".to_string(),
             prediction: Err(String::new()),
             curves: Ok(Vec::new()),
+            dem: DemJob::Idle,
             should_quit: false,
         };
         app.recompute();
@@ -467,11 +485,36 @@ pub fn update(app: &mut App, action: Action) -> Vec<Effect> {
             };
             return Vec::new();
         }
-        Action::Quit => {
-            app.should_quit = true;
+        Action::Quit => return quit(app),
+        Action::Tick => return Vec::new(),
+        Action::DemProgress { progress, elapsed_s } => {
+            if let DemJob::Running(run) = &mut app.dem {
+                run.settling = super::dem::is_settling(&progress, run.settling);
+                run.progress = Some((progress, elapsed_s));
+            }
             return Vec::new();
         }
-        Action::Tick => return Vec::new(),
+        Action::DemEnded(result) => {
+            match *result {
+                Ok(outcome) => {
+                    app.status = format!(
+                        "DEM run {} after {} steps in {:.1} s ({:.2e} particle-steps/s on {}); stored in {}",
+                        outcome.status,
+                        outcome.steps,
+                        outcome.wall_s,
+                        outcome.particle_steps_per_second,
+                        crate::cli::dem::workers_sentence(outcome.threads, outcome.threads),
+                        outcome.folder.display()
+                    );
+                    app.dem = DemJob::Ended(outcome);
+                }
+                Err(message) => {
+                    app.status = format!("DEM run failed: {message}");
+                    app.dem = DemJob::Failed(message);
+                }
+            }
+            return Vec::new();
+        }
         _ => {}
     }
     match app.overlay.clone() {
@@ -513,7 +556,9 @@ fn update_browsing(app: &mut App, action: Action) -> Vec<Effect> {
                 _ => "type a value with its unit, Up/Down nudge, Enter accepts, Esc cancels".to_string(),
             };
         }
-        Action::Char('q') => app.should_quit = true,
+        Action::Char('q') => return quit(app),
+        Action::Char('d') => return start_dem(app),
+        Action::Char('x') => return cancel_dem(app),
         Action::Char('?') => app.overlay = Some(Overlay::Help),
         Action::Char('c') => {
             app.circuit = match app.circuit {
@@ -535,6 +580,56 @@ fn update_browsing(app: &mut App, action: Action) -> Vec<Effect> {
         _ => {}
     }
     Vec::new()
+}
+
+/// Quits; a DEM run under way is cancelled first, and the event loop
+/// waits for it to store its packing.
+fn quit(app: &mut App) -> Vec<Effect> {
+    app.should_quit = true;
+    if app.dem.is_running() {
+        return vec![Effect::CancelDem];
+    }
+    Vec::new()
+}
+
+/// Starts a DEM run at the scene's diameter and field, unless one runs.
+fn start_dem(app: &mut App) -> Vec<Effect> {
+    if app.dem.is_running() {
+        app.status = "a DEM run is under way: x cancels it".to_string();
+        return Vec::new();
+    }
+    let scene = super::dem::scene_for(app.scene.diameter_m, app.scene.field_v_per_m);
+    if let Err(e) = scene.validate() {
+        app.status = format!("cannot start a DEM run: {e}");
+        app.dem = DemJob::Failed(e.to_string());
+        return Vec::new();
+    }
+    app.dem = DemJob::Running(DemRunning {
+        diameter_m: app.scene.diameter_m,
+        field_v_per_m: app.scene.field_v_per_m,
+        particles: scene.particles,
+        progress: None,
+        settling: false,
+        cancelling: false,
+    });
+    app.status = "DEM run started; the jobs panel shows it, x cancels".to_string();
+    vec![Effect::StartDem(Box::new(scene))]
+}
+
+/// Asks the DEM run to stop.
+fn cancel_dem(app: &mut App) -> Vec<Effect> {
+    match &mut app.dem {
+        DemJob::Running(run) if !run.cancelling => {
+            run.cancelling = true;
+            app.status = "cancelling the DEM run".to_string();
+            vec![Effect::CancelDem]
+        }
+        DemJob::Running(_) => Vec::new(),
+        _ => {
+            app.status = "no DEM run to cancel".to_string();
+            Vec::new()
+        }
+    }
 }
 
 fn nudge(app: &mut App, direction: f64) {
@@ -871,6 +966,125 @@ mod tests {
         assert_eq!(stem, "table-6.3");
         assert!(svg.starts_with("<svg") && svg.contains("empirical / constant-voltage"));
         assert!(csv.starts_with("diameter_m,") && csv.lines().count() == 2);
+    }
+
+    /// A report of a run of `particles` with `deposited` down.
+    fn report(deposited: usize, particles: usize) -> crate::dem::Progress {
+        crate::dem::Progress {
+            steps: 2000,
+            simulated_time_s: 1e-4,
+            deposited,
+            particles,
+            kinetic_energy_j: 1e-12,
+            max_speed_m_per_s: 0.1,
+            expected_fraction: 0.3,
+            step_limit: None,
+            settle_speed_m_per_s: 1e-3,
+            calm_steps: 0,
+            settle_steps: 2000,
+            max_time_s: 1e-2,
+        }
+    }
+
+    /// `d` asks the event loop to run the DEM at the scene's own d and E
+    /// (the point the predictions panel shows), once at a time; `x` asks it
+    /// to stop; the run's reports and its end come back as actions.
+    #[test]
+    fn d_measures_the_scenes_point_with_the_dem_and_x_cancels_it() {
+        let mut app = app();
+        app.scene.diameter_m = 2e-6;
+        app.scene.field_v_per_m = 3e5;
+        let effects = update(&mut app, Action::Char('d'));
+        let [Effect::StartDem(scene)] = effects.as_slice() else {
+            panic!("{effects:?}")
+        };
+        assert_eq!(scene.sizes.median_m().to_bits(), 2e-6f64.to_bits());
+        assert_eq!(scene.field.field_v_per_m.to_bits(), 3e5f64.to_bits());
+        assert!(app.dem.is_running());
+        // One run at a time.
+        assert!(update(&mut app, Action::Char('d')).is_empty());
+        assert!(app.status.contains("x cancels"), "{}", app.status);
+        // Reports update the panel's run; once all is down it is settling.
+        update(
+            &mut app,
+            Action::DemProgress {
+                progress: report(3500, 3500),
+                elapsed_s: 4.0,
+            },
+        );
+        let DemJob::Running(run) = &app.dem else {
+            panic!("{:?}", app.dem)
+        };
+        assert!(
+            run.settling
+                && run
+                    .progress
+                    .is_some_and(|(p, t)| p.deposited == 3500 && t.to_bits() == 4f64.to_bits())
+        );
+        assert_eq!(update(&mut app, Action::Char('x')), vec![Effect::CancelDem]);
+        assert!(matches!(&app.dem, DemJob::Running(run) if run.cancelling));
+        // A second x while it stops asks nothing more.
+        assert!(update(&mut app, Action::Char('x')).is_empty());
+        update(&mut app, Action::DemEnded(Box::new(Err("cannot write".to_string()))));
+        assert_eq!(app.dem, DemJob::Failed("cannot write".to_string()));
+        assert!(update(&mut app, Action::Char('x')).is_empty());
+        assert_eq!(app.status, "no DEM run to cancel");
+        // A report arriving after the end changes nothing.
+        update(
+            &mut app,
+            Action::DemProgress {
+                progress: report(1, 3500),
+                elapsed_s: 5.0,
+            },
+        );
+        assert_eq!(app.dem, DemJob::Failed("cannot write".to_string()));
+        // A new run, stored: the status line gives its cost in full.
+        assert_eq!(update(&mut app, Action::Char('d')).len(), 1);
+        let outcome = super::super::dem::DemOutcome {
+            diameter_m: 2e-6,
+            field_v_per_m: 3e5,
+            particles: 3500,
+            status: "settled".to_string(),
+            reason: None,
+            steps: 90_000,
+            wall_s: 21.04,
+            particle_steps_per_second: 1.5e7,
+            threads: 2,
+            measured: Some((0.3, 3.0)),
+            measurement_error: None,
+            folder: PathBuf::from("dem-runs/tui-d2um-E3e5-s1"),
+        };
+        update(&mut app, Action::DemEnded(Box::new(Ok(outcome.clone()))));
+        assert_eq!(app.dem, DemJob::Ended(outcome));
+        assert_eq!(
+            app.status,
+            "DEM run settled after 90000 steps in 21.0 s (1.50e7 particle-steps/s on 2 threads); stored in \
+             dem-runs/tui-d2um-E3e5-s1"
+        );
+    }
+
+    /// A point the DEM cannot take is refused before anything starts.
+    #[test]
+    fn a_dem_run_that_cannot_start_says_why() {
+        let mut app = app();
+        app.scene.field_v_per_m = 0.0;
+        assert!(update(&mut app, Action::Char('d')).is_empty());
+        assert!(
+            matches!(&app.dem, DemJob::Failed(m) if m.contains("field")),
+            "{:?}",
+            app.dem
+        );
+        assert!(app.status.starts_with("cannot start a DEM run: "), "{}", app.status);
+    }
+
+    /// Quitting with a run under way cancels it (the event loop then waits
+    /// for it to store its packing), so nothing of the run is lost.
+    #[test]
+    fn quitting_during_a_dem_run_cancels_it() {
+        let mut app = app();
+        update(&mut app, Action::Char('d'));
+        assert_eq!(update(&mut app, Action::Char('q')), vec![Effect::CancelDem]);
+        assert!(app.should_quit);
     }
 
     #[test]

@@ -4,32 +4,31 @@
 //! Shape: [`app::App`] holds the state, [`app::update`] applies an action
 //! and returns effects (file I/O) that this loop performs and answers as
 //! actions, [`ui::render`] only reads the state. One loop serves input, a
-//! tick, and a channel for background jobs (DEM runs, in a later version).
-//! `ratatui::init` installs a panic hook that restores the terminal; the
-//! loop restores it on quit and on error.
+//! tick, and a channel for the background DEM run ([`dem`]), whose reports
+//! arrive as actions. `ratatui::init` installs a panic hook that restores
+//! the terminal; the loop restores it on quit and on error, and a DEM run
+//! still going then is cancelled and stored before the program ends.
 
 pub mod app;
+pub mod dem;
 pub mod ui;
 
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
-use std::sync::mpsc::Receiver;
-use std::time::Duration;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, Sender};
+use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use ratatui::DefaultTerminal;
 use ratatui::crossterm::event::{self, Event, KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
 
+use crate::dem::DemScene;
 use crate::deposit::Scene;
 use crate::model::Coefficients;
+use crate::store;
 use app::{Action, App, Effect, PresetEntry, PresetSource};
-
-/// A message from a background job (reserved for DEM runs).
-#[derive(Debug, Clone, PartialEq)]
-pub enum JobMessage {
-    /// A line of progress to show.
-    Progress(String),
-}
 
 /// How often the loop wakes without input.
 pub const TICK: Duration = Duration::from_millis(250);
@@ -65,15 +64,48 @@ pub fn discover_presets(folder: &Path) -> Vec<PresetEntry> {
 pub fn run(scene: Scene, coefficients: Coefficients) -> anyhow::Result<()> {
     let presets = discover_presets(Path::new("presets"));
     let app = App::new(scene, coefficients, presets);
-    // No job runs yet; the sender stays here so the channel stays open.
-    let (_jobs_sender, jobs) = std::sync::mpsc::channel::<JobMessage>();
+    let (sender, jobs) = std::sync::mpsc::channel::<Action>();
+    let mut worker = None;
     let mut terminal = ratatui::init();
-    let result = event_loop(&mut terminal, app, &jobs);
+    let result = event_loop(&mut terminal, app, &sender, &jobs, &mut worker);
     ratatui::restore();
+    if let Some(worker) = worker {
+        // Quitting asked it to stop; on an error ask here. It stores the
+        // packing as it stands, so nothing of the run is lost.
+        worker.cancel.store(true, Ordering::SeqCst);
+        if !worker.handle.is_finished() {
+            eprintln!("dustcake: storing the cancelled DEM run in {}/ ...", dem::RUNS_FOLDER);
+        }
+        let _ = worker.handle.join();
+        while let Ok(action) = jobs.try_recv() {
+            if let Action::DemEnded(ended) = action {
+                match *ended {
+                    Ok(outcome) => eprintln!(
+                        "dustcake: the DEM run ended {} and is stored in {}",
+                        outcome.status,
+                        outcome.folder.display()
+                    ),
+                    Err(message) => eprintln!("dustcake: the DEM run failed: {message}"),
+                }
+            }
+        }
+    }
     result
 }
 
-fn event_loop(terminal: &mut DefaultTerminal, mut app: App, jobs: &Receiver<JobMessage>) -> anyhow::Result<()> {
+/// The background DEM run: its cancel flag and its thread.
+struct DemWorker {
+    cancel: Arc<AtomicBool>,
+    handle: std::thread::JoinHandle<()>,
+}
+
+fn event_loop(
+    terminal: &mut DefaultTerminal,
+    mut app: App,
+    sender: &Sender<Action>,
+    jobs: &Receiver<Action>,
+    worker: &mut Option<DemWorker>,
+) -> anyhow::Result<()> {
     loop {
         terminal
             .draw(|frame| ui::render(frame, &app))
@@ -89,15 +121,104 @@ fn event_loop(terminal: &mut DefaultTerminal, mut app: App, jobs: &Receiver<JobM
         } else {
             actions.push_back(Action::Tick);
         }
-        while let Ok(JobMessage::Progress(line)) = jobs.try_recv() {
-            app.status = line;
+        while let Ok(action) = jobs.try_recv() {
+            actions.push_back(action);
         }
         while let Some(action) = actions.pop_front() {
             for effect in app::update(&mut app, action) {
-                actions.push_back(perform(effect));
+                match effect {
+                    Effect::StartDem(scene) => {
+                        let cancel = Arc::new(AtomicBool::new(false));
+                        let (flag, sender) = (Arc::clone(&cancel), sender.clone());
+                        let handle = std::thread::spawn(move || {
+                            let ended = run_dem_job(
+                                &scene,
+                                Path::new(dem::RUNS_FOLDER),
+                                crate::cli::dem::all_cores(),
+                                &flag,
+                                &sender,
+                            );
+                            let _ = sender.send(Action::DemEnded(Box::new(ended)));
+                        });
+                        *worker = Some(DemWorker { cancel, handle });
+                    }
+                    Effect::CancelDem => {
+                        if let Some(worker) = worker.as_ref() {
+                            worker.cancel.store(true, Ordering::SeqCst);
+                        }
+                    }
+                    other => actions.push_back(perform(other)),
+                }
             }
         }
+        if worker.as_ref().is_some_and(|w| w.handle.is_finished()) && !app.dem.is_running() {
+            *worker = None;
+        }
     }
+}
+
+/// How often a DEM run's reports reach the screen at most: the run reports
+/// every 2000 steps, hundreds of times a second on a small scene.
+const DEM_REPORT_EVERY: Duration = Duration::from_millis(200);
+
+/// Runs `scene` on `threads` workers until it settles, hits its cap, fails
+/// or `cancel` is set, sending its reports to `sender` as
+/// [`Action::DemProgress`]; then stores it under `root` (as
+/// `tui-d<d>-E<E>-s<seed>`, with `-2`, `-3`, ... if taken) whatever its
+/// status, and returns what the jobs panel shows.
+pub fn run_dem_job(
+    scene: &DemScene,
+    root: &Path,
+    threads: usize,
+    cancel: &AtomicBool,
+    sender: &Sender<Action>,
+) -> Result<dem::DemOutcome, String> {
+    // Where the run will go, first: a folder that cannot be made would
+    // otherwise lose a finished run.
+    std::fs::create_dir_all(root).map_err(|e| format!("cannot create the runs folder '{}': {e}", root.display()))?;
+    let start = Instant::now();
+    let mut last_sent: Option<Instant> = None;
+    let mut progress = |p: &crate::dem::Progress| {
+        if last_sent.is_some_and(|t| t.elapsed() < DEM_REPORT_EVERY) {
+            return;
+        }
+        last_sent = Some(Instant::now());
+        let _ = sender.send(Action::DemProgress {
+            progress: *p,
+            elapsed_s: start.elapsed().as_secs_f64(),
+        });
+    };
+    let run =
+        crate::cli::dem::execute(scene, None, None, threads, cancel, &mut progress).map_err(|e| format!("{e:#}"))?;
+    let base = store::sweep::run_id("tui", scene.sizes.median_m(), scene.field.field_v_per_m, scene.seed);
+    let id = std::iter::once(base.clone())
+        .chain((2..).map(|n| format!("{base}-{n}")))
+        .find(|id| !root.join(id).exists())
+        .unwrap_or(base);
+    let (manifest, files) = crate::cli::dem::to_stored(&id, &run);
+    let folder = store::write_run(root, &manifest, &files, false).map_err(|e| e.to_string())?;
+    let reason = match run.status.as_str() {
+        "failed" => run.error.clone(),
+        "not-settled" => Some(crate::cli::dem::not_settled_sentence(&run.sim)),
+        _ => None,
+    };
+    Ok(dem::DemOutcome {
+        diameter_m: scene.sizes.median_m(),
+        field_v_per_m: scene.field.field_v_per_m,
+        particles: scene.particles,
+        status: run.status.clone(),
+        reason,
+        steps: run.sim.steps,
+        wall_s: run.wall_s,
+        particle_steps_per_second: manifest.particle_steps_per_second,
+        threads: run.threads,
+        measured: manifest
+            .measurements
+            .as_ref()
+            .map(|m| (m.packing_fraction, m.coordination_number)),
+        measurement_error: manifest.measurement_error.clone(),
+        folder,
+    })
 }
 
 /// The action for a terminal event; resizes just redraw.
@@ -164,6 +285,8 @@ pub fn perform(effect: Effect) -> Action {
                     .map_err(|e| format!("{e:#}")),
             )
         }
+        // The event loop runs these itself; nothing to answer.
+        Effect::StartDem(_) | Effect::CancelDem => Action::Tick,
         Effect::Export { stem, svg, csv } => {
             let svg_path = free_name(&format!("dustcake-{stem}-decay"), "svg");
             let csv_path = free_name(&format!("dustcake-{stem}-predictions"), "csv");

@@ -166,3 +166,105 @@ fn key_events_map_to_actions() {
     );
     assert_eq!(super::action_for(Event::Resize(100, 40)), None);
 }
+
+#[test]
+fn the_jobs_panel_offers_a_dem_run_then_shows_what_it_measured() {
+    let mut app = app();
+    assert!(contains(&screen(&app, 80, 24), "no DEM run yet"));
+    // A settling run's lines fit the panel too.
+    app.dem = super::dem::DemJob::Running(super::dem::DemRunning {
+        diameter_m: 1e-5,
+        field_v_per_m: 1e6,
+        particles: 3500,
+        progress: Some((
+            crate::dem::Progress {
+                steps: 100_000,
+                simulated_time_s: 0.01,
+                deposited: 3500,
+                particles: 3500,
+                kinetic_energy_j: 1e-15,
+                max_speed_m_per_s: 3.2e-5,
+                expected_fraction: 1.0,
+                step_limit: None,
+                settle_speed_m_per_s: 8e-6,
+                calm_steps: 120,
+                settle_steps: 2000,
+                max_time_s: 0.31,
+            },
+            10.0,
+        )),
+        settling: true,
+        cancelling: false,
+    });
+    let lines = screen(&app, 80, 24);
+    for needle in [
+        "DEM 10 µm, 10 kV/cm, N 3500",
+        "calm 120/2000 steps",
+        "x cancels (packing is kept)",
+    ] {
+        assert!(contains(&lines, needle), "missing '{needle}' in\n{}", lines.join("\n"));
+    }
+    app.dem = super::dem::DemJob::Ended(super::dem::DemOutcome {
+        diameter_m: 1e-5,
+        field_v_per_m: 1e6,
+        particles: 3500,
+        status: "settled".to_string(),
+        reason: None,
+        steps: 17005,
+        wall_s: 65.0,
+        particle_steps_per_second: 1.2e7,
+        threads: 2,
+        measured: Some((0.5974, 5.548)),
+        measurement_error: None,
+        folder: "dem-runs/tui-d10um-E1e6-s1".into(),
+    });
+    // Every line fits the panel's six rows at the smallest screen.
+    let lines = screen(&app, 80, 24);
+    for needle in [
+        "DEM 10 µm, 10 kV/cm: settled",
+        "ρ 0.5974 (Eq 6.8 0.5830 +2.5 %)",
+        "z 5.548 (Eq 6.9 5.575 -0.5 %)",
+        "N 3500, 17005 steps in 1:05",
+        "dem-runs/tui-d10um-E1e6-s1",
+    ] {
+        assert!(contains(&lines, needle), "missing '{needle}' in\n{}", lines.join("\n"));
+    }
+}
+
+/// The background job the event loop starts for `d`: a small strong-field
+/// scene (400 spheres in a 6 d box settle in a few thousand steps) runs to
+/// rest, reports its progress, and is stored whole under the runs folder,
+/// the second run of the same point beside the first, not over it.
+#[test]
+fn the_dem_job_runs_the_scene_reports_and_stores_it() {
+    use std::sync::atomic::AtomicBool;
+    let root = tempfile::tempdir().unwrap();
+    let mut scene = super::dem::scene_for(1e-5, 1e6);
+    scene.particles = 400;
+    scene.box_side_diameters = 6.0;
+    let (sender, reports) = std::sync::mpsc::channel();
+    let cancel = AtomicBool::new(false);
+    let outcome = super::run_dem_job(&scene, root.path(), 2, &cancel, &sender).expect("the run is stored");
+    assert_eq!(outcome.status, "settled");
+    let (rho, z) = outcome.measured.expect("a settled packing is measured");
+    assert!((0.5..0.7).contains(&rho) && (4.0..7.0).contains(&z), "{rho} {z}");
+    assert_eq!(outcome.folder, root.path().join("tui-d10um-E1e6-s1"));
+    let record: toml::Value =
+        toml::from_str(&std::fs::read_to_string(outcome.folder.join("run.toml")).unwrap()).unwrap();
+    assert_eq!(record["status"].as_str(), Some("settled"));
+    assert_eq!(record["steps"].as_integer(), Some(outcome.steps as i64));
+    // The first report goes out at once; later ones at most every 200 ms.
+    let first = reports.try_recv().expect("a report");
+    assert!(matches!(first, Action::DemProgress { .. }), "{first:?}");
+    // Cancelled at once, the same point is stored beside the first run.
+    let cancelled = AtomicBool::new(true);
+    let second = super::run_dem_job(&scene, root.path(), 2, &cancelled, &sender).expect("the run is stored");
+    assert_eq!(second.status, "cancelled");
+    assert_eq!(second.folder, root.path().join("tui-d10um-E1e6-s1-2"));
+    assert!(second.measured.is_none() && second.measurement_error.is_some());
+    // A runs folder that cannot be made stops the job before it runs.
+    let blocked = root.path().join("a-file");
+    std::fs::write(&blocked, "not a folder").unwrap();
+    let error = super::run_dem_job(&scene, &blocked.join("runs"), 2, &cancel, &sender).expect_err("no folder");
+    assert!(error.starts_with("cannot create the runs folder '"), "{error}");
+}

@@ -49,7 +49,7 @@ pub fn render(frame: &mut Frame, app: &App) {
     let scene_height = Field::ALL.len() as u16 + 2 + u16::from(app.field_error.is_some()) * 2;
     let [scene, jobs] = Layout::vertical([Constraint::Length(scene_height), Constraint::Fill(1)]).areas(left);
     render_scene(frame, app, scene);
-    render_jobs(frame, jobs);
+    render_jobs(frame, app, jobs);
     let [predictions, decay] = Layout::vertical([Constraint::Length(7), Constraint::Fill(1)]).areas(right);
     render_predictions(frame, app, predictions);
     render_decay(frame, app, decay);
@@ -115,11 +115,19 @@ fn render_scene(frame: &mut Frame, app: &App, area: Rect) {
     frame.render_widget(Paragraph::new(lines).block(block).wrap(Wrap { trim: false }), area);
 }
 
-fn render_jobs(frame: &mut Frame, area: Rect) {
+fn render_jobs(frame: &mut Frame, app: &App, area: Rect) {
+    use super::dem::DemJob;
     let block = Block::bordered().title(" jobs ");
+    let text = super::dem::lines(&app.dem, &app.coefficients);
+    let style = match &app.dem {
+        DemJob::Idle => Style::new().add_modifier(Modifier::DIM),
+        DemJob::Failed(_) => Style::new().fg(Color::Red),
+        DemJob::Running(_) | DemJob::Ended(_) => Style::new(),
+    };
+    let lines: Vec<Line> = text.into_iter().map(Line::from).collect();
     frame.render_widget(
-        Paragraph::new("no background jobs (DEM runs will show here)")
-            .dim()
+        Paragraph::new(lines)
+            .style(style)
             .block(block)
             .wrap(Wrap { trim: true }),
         area,
@@ -360,6 +368,8 @@ pub const HELP: &[(&str, &str)] = &[
     ("p", "load a preset"),
     ("s", "save the scene as a TOML preset"),
     ("e", "export the decay chart (SVG) and predictions (CSV)"),
+    ("d", "measure this d and E with the DEM, in the background"),
+    ("x", "cancel the DEM run (its packing is stored as it stands)"),
     ("?", "this help"),
     ("q  Ctrl-C", "quit"),
 ];

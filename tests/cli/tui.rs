@@ -116,6 +116,57 @@ fn tui_in_a_real_terminal_edits_the_diameter_and_exits_cleanly() {
     assert_eq!(wait_for_file(&exit_file).trim(), "0", "dustcake tui exit status");
 }
 
+/// `d` starts a DEM run of the scene's point in the background; the jobs
+/// panel shows it coming down while the keys still work; q during the run
+/// cancels it, and the run is stored (marked cancelled) before the program
+/// exits with status 0: nothing of it is lost.
+#[test]
+fn tui_runs_the_dem_in_the_background_and_quitting_stores_the_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let exit_file = dir.path().join("exit");
+    let tmux = Tmux {
+        socket: format!("dustcake-test-dem-{}", std::process::id()),
+        session: "dustcake".to_string(),
+    };
+    let script = format!(
+        "cd '{}' && '{}' tui; echo $? > '{}'",
+        dir.path().display(),
+        env!("CARGO_BIN_EXE_dustcake"),
+        exit_file.display()
+    );
+    tmux.command(&[
+        "new-session",
+        "-d",
+        "-s",
+        &tmux.session,
+        "-x",
+        "120",
+        "-y",
+        "40",
+        &script,
+    ]);
+    tmux.wait_for("no DEM run yet");
+    tmux.keys(&["d"]);
+    tmux.wait_for("DEM 10 µm, 10 kV/cm, N 3500");
+    tmux.wait_for("down, v_max");
+    // The rest of the screen still answers while the run goes on.
+    tmux.keys(&["c"]);
+    tmux.wait_for("decay · constant-current");
+    tmux.keys(&["q"]);
+    assert_eq!(wait_for_file(&exit_file).trim(), "0", "dustcake tui exit status");
+    let record = std::fs::read_to_string(dir.path().join("dem-runs/tui-d10um-E1e6-s1/run.toml"))
+        .expect("the cancelled run is stored");
+    let record: toml::Value = toml::from_str(&record).unwrap();
+    assert_eq!(record["status"].as_str(), Some("cancelled"));
+    assert!(record["steps"].as_integer().is_some_and(|s| s > 0));
+    // No half-written folder is left beside it.
+    let names: Vec<String> = std::fs::read_dir(dir.path().join("dem-runs"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .collect();
+    assert_eq!(names, ["tui-d10um-E1e6-s1"]);
+}
+
 #[test]
 fn without_a_terminal_the_tui_says_so_and_the_bare_command_lists_commands() {
     // A coefficient set is read before the terminal is asked for: a bad one is named.
