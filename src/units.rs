@@ -464,6 +464,9 @@ impl fmt::Display for Si {
         let separator = if unit.is_empty() { "" } else { " " };
         if magnitude != 0.0 && !(1e-2..1e4).contains(&magnitude) || !value.is_finite() {
             write!(f, "{value:.3e}{separator}{unit}")
+        } else if magnitude == 0.0 {
+            // log10(0) is -inf: no figures to count.
+            write!(f, "0{separator}{unit}")
         } else {
             // Four significant figures without an exponent.
             let decimals = (3 - magnitude.log10().floor() as i32).max(0) as usize;
@@ -672,5 +675,10 @@ mod tests {
         assert_eq!(Si(0.583, "").to_string(), "0.5830");
         assert_eq!(Si(2.5, "m/s").to_string(), "2.500 m/s");
         assert_eq!(Si(1000.0, "V/m").to_string(), "1000 V/m");
+        // Zero has no magnitude to count figures from (log10 is -inf); it
+        // panicked on an integer overflow before.
+        assert_eq!(Si(0.0, "m").to_string(), "0 m");
+        assert_eq!(Si(-0.0, "").to_string(), "0");
+        assert_eq!(Sci(0.0).to_string(), "0");
     }
 }

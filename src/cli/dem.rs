@@ -675,6 +675,52 @@ pub fn measurement_summary(m: &store::Measurements) -> String {
     )
 }
 
+/// The measured packing fraction and coordination against the reduced
+/// models they calibrate (thesis coefficients): Eq. 6.8 at the scene's d
+/// and E, Eq. 6.9 at the measured packing fraction (the pairing of
+/// data/validation). The models are for monodisperse spheres in a uniform
+/// field; for other scenes the line says why there is no comparison.
+pub fn model_comparison(scene: &DemScene, packing_fraction: f64, coordination_number: f64) -> String {
+    let SizeDistribution::Monodisperse { diameter_m } = scene.sizes else {
+        return "no comparison with Eqs. 6.8 and 6.9: they are for spheres of one size, and these are log-normal"
+            .to_string();
+    };
+    if scene.field.shape != FieldShape::Uniform {
+        return format!(
+            "no comparison with Eqs. 6.8 and 6.9: they are for a uniform field, and this one is {}",
+            format!("{:?}", scene.field.shape).to_lowercase()
+        );
+    }
+    let coefficients = crate::model::Coefficients::thesis();
+    // "Eq. 6.8 gives 0.5830 (measured +2.5 %)", or why it gives nothing.
+    let clause =
+        |equation: &str, at: &str, measured: f64, model: Result<f64, crate::model::ModelError>, digits| match model {
+            Ok(value) => format!(
+                "{equation} gives {value:.digits$}{at} (measured {:+.1} %)",
+                100.0 * (measured / value - 1.0)
+            ),
+            Err(e) => format!("{equation} gives no value{at} ({e})"),
+        };
+    let field = scene.field.field_v_per_m;
+    format!(
+        "against the reduced models (thesis coefficients): {}, {}",
+        clause(
+            "Eq. 6.8",
+            "",
+            packing_fraction,
+            crate::model::packing_fraction(diameter_m, field, &coefficients),
+            4
+        ),
+        clause(
+            "Eq. 6.9",
+            " at the measured packing fraction",
+            coordination_number,
+            crate::model::coordination_number(packing_fraction, &coefficients),
+            3
+        )
+    )
+}
+
 /// A cancellation flag set by Ctrl-C.
 pub fn cancel_on_ctrl_c() -> Arc<AtomicBool> {
     let cancel = Arc::new(AtomicBool::new(false));
@@ -749,6 +795,11 @@ fn run_one(args: &DemRunArgs, out: &mut impl Write) -> anyhow::Result<Outcome> {
             _ => "as it stood, not settled: ",
         };
         writeln!(out, "{stood}{}", measurement_summary(m))?;
+        writeln!(
+            out,
+            "{}",
+            model_comparison(&scene, m.packing_fraction, m.coordination_number)
+        )?;
     }
     if let Some(reason) = &manifest.measurement_error {
         eprintln!("dustcake: no measurements stored: {reason}");
@@ -831,6 +882,37 @@ mod tests {
             falling,
             "t = 1.000e-2 s, 1200/3500 deposited, KE 1.00e-15 J, v_max 3.20e-5 m/s"
         );
+    }
+
+    /// Eqs. 6.8 and 6.9 are for one size in a uniform field: at the thesis's
+    /// (10 um, 1e6 V/m) row (rho 0.5830, physics.md) the line sets the
+    /// measurement beside them; a log-normal or non-uniform scene gets why
+    /// not instead of a number.
+    #[test]
+    fn a_measurement_is_set_beside_the_models_only_where_they_apply() {
+        let mut scene = DemScene::default();
+        scene.field.field_v_per_m = 1e6;
+        let line = model_comparison(&scene, 0.5974, 5.548);
+        assert!(
+            line.starts_with(
+                "against the reduced models (thesis coefficients): Eq. 6.8 gives 0.5830 (measured +2.5 %), Eq. 6.9 \
+                 gives 5.575 at the measured packing fraction (measured -0.5 %)"
+            ),
+            "{line}"
+        );
+        scene.field.shape = FieldShape::Elliptical;
+        assert!(model_comparison(&scene, 0.5, 5.0).ends_with("for a uniform field, and this one is elliptical"));
+        scene.sizes = SizeDistribution::LogNormal {
+            median_m: 1e-5,
+            geometric_std: 1.5,
+        };
+        assert!(model_comparison(&scene, 0.5, 5.0).contains("spheres of one size"));
+        // A measured packing fraction outside (0, 1) has no Eq. 6.9.
+        scene.sizes = SizeDistribution::Monodisperse { diameter_m: 1e-5 };
+        scene.field.shape = FieldShape::Uniform;
+        assert!(model_comparison(&scene, 0.0, 0.0).contains(
+            "Eq. 6.9 gives no value at the measured packing fraction (Eq. 6.9 gives packing fraction (input) = 0,"
+        ));
     }
 
     #[test]

@@ -207,6 +207,14 @@ fn a_settled_run_prints_the_structure_it_stored() {
         )),
         "{out}"
     );
+    // And it sets them beside the models they calibrate: by hand, Eq. 6.8 at
+    // (10 um, 1e6 V/m) is 0.5830 (physics.md's Table 6.3 row).
+    let comparison = out.lines().nth(2).unwrap_or_default();
+    let expected = format!(
+        "against the reduced models (thesis coefficients): Eq. 6.8 gives 0.5830 (measured {:+.1} %), Eq. 6.9 gives ",
+        100.0 * (rho / 0.5830 - 1.0)
+    );
+    assert!(comparison.starts_with(&expected), "{out}");
 }
 
 #[test]
