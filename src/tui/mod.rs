@@ -131,13 +131,15 @@ fn event_loop(
                         let cancel = Arc::new(AtomicBool::new(false));
                         let (flag, sender) = (Arc::clone(&cancel), sender.clone());
                         let handle = std::thread::spawn(move || {
-                            let ended = run_dem_job(
-                                &scene,
-                                Path::new(dem::RUNS_FOLDER),
-                                crate::cli::dem::all_cores(),
-                                &flag,
-                                &sender,
-                            );
+                            let ended = guarded(|| {
+                                run_dem_job(
+                                    &scene,
+                                    Path::new(dem::RUNS_FOLDER),
+                                    crate::cli::dem::all_cores(),
+                                    &flag,
+                                    &sender,
+                                )
+                            });
                             let _ = sender.send(Action::DemEnded(Box::new(ended)));
                         });
                         *worker = Some(DemWorker { cancel, handle });
@@ -155,6 +157,23 @@ fn event_loop(
             *worker = None;
         }
     }
+}
+
+/// Runs a job, turning a panic in it (a bug) into its error: the job must
+/// still end, or the panel would show it running forever.
+fn guarded(job: impl FnOnce() -> Result<dem::DemOutcome, String>) -> Result<dem::DemOutcome, String> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(job))
+        .unwrap_or_else(|panic| Err(panic_sentence(panic.as_ref())))
+}
+
+/// A panic's message as the jobs panel shows it.
+fn panic_sentence(panic: &(dyn std::any::Any + Send)) -> String {
+    let message = panic
+        .downcast_ref::<&str>()
+        .map(|s| (*s).to_string())
+        .or_else(|| panic.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "no message".to_string());
+    format!("the run stopped on an internal error ({message}); please report it")
 }
 
 /// How often a DEM run's reports reach the screen at most: the run reports

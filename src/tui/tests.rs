@@ -268,3 +268,21 @@ fn the_dem_job_runs_the_scene_reports_and_stores_it() {
     let error = super::run_dem_job(&scene, &blocked.join("runs"), 2, &cancel, &sender).expect_err("no folder");
     assert!(error.starts_with("cannot create the runs folder '"), "{error}");
 }
+
+#[test]
+fn a_dem_run_that_panics_is_reported_not_left_running() {
+    let text = super::panic_sentence(&"index out of bounds");
+    assert_eq!(
+        text,
+        "the run stopped on an internal error (index out of bounds); please report it"
+    );
+    assert!(super::panic_sentence(&String::from("owned")).contains("(owned)"));
+    assert!(super::panic_sentence(&42).contains("(no message)"));
+    // The job's thread runs under this guard: a panic comes back as the
+    // job's error, which the panel shows as failed.
+    let ended = super::guarded(|| panic!("boom {}", 7));
+    assert_eq!(
+        ended,
+        Err("the run stopped on an internal error (boom 7); please report it".to_string())
+    );
+}
