@@ -811,13 +811,14 @@ fn run_one(args: &DemRunArgs, out: &mut impl Write) -> anyhow::Result<Outcome> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use clap::Parser;
     use std::collections::BTreeMap;
 
-    /// A report of a 3500-particle run that is not of fixed steps.
-    fn report(deposited: usize, expected_fraction: f64) -> crate::dem::Progress {
+    /// A report of a 3500-particle run that is not of fixed steps (the
+    /// TUI's tests use it too).
+    pub(crate) fn report(deposited: usize, expected_fraction: f64) -> crate::dem::Progress {
         crate::dem::Progress {
             steps: 100_000,
             simulated_time_s: 0.01,

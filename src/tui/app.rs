@@ -968,24 +968,6 @@ mod tests {
         assert!(csv.starts_with("diameter_m,") && csv.lines().count() == 2);
     }
 
-    /// A report of a run of `particles` with `deposited` down.
-    fn report(deposited: usize, particles: usize) -> crate::dem::Progress {
-        crate::dem::Progress {
-            steps: 2000,
-            simulated_time_s: 1e-4,
-            deposited,
-            particles,
-            kinetic_energy_j: 1e-12,
-            max_speed_m_per_s: 0.1,
-            expected_fraction: 0.3,
-            step_limit: None,
-            settle_speed_m_per_s: 1e-3,
-            calm_steps: 0,
-            settle_steps: 2000,
-            max_time_s: 1e-2,
-        }
-    }
-
     /// `d` asks the event loop to run the DEM at the scene's own d and E
     /// (the point the predictions panel shows), once at a time; `x` asks it
     /// to stop; the run's reports and its end come back as actions.
@@ -1008,7 +990,7 @@ mod tests {
         update(
             &mut app,
             Action::DemProgress {
-                progress: report(3500, 3500),
+                progress: crate::cli::dem::tests::report(3500, 0.3),
                 elapsed_s: 4.0,
             },
         );
@@ -1033,33 +1015,20 @@ mod tests {
         update(
             &mut app,
             Action::DemProgress {
-                progress: report(1, 3500),
+                progress: crate::cli::dem::tests::report(1, 0.3),
                 elapsed_s: 5.0,
             },
         );
         assert_eq!(app.dem, DemJob::Failed("cannot write".to_string()));
         // A new run, stored: the status line gives its cost in full.
         assert_eq!(update(&mut app, Action::Char('d')).len(), 1);
-        let outcome = super::super::dem::DemOutcome {
-            diameter_m: 2e-6,
-            field_v_per_m: 3e5,
-            particles: 3500,
-            status: "settled".to_string(),
-            reason: None,
-            steps: 90_000,
-            wall_s: 21.04,
-            particle_steps_per_second: 1.5e7,
-            threads: 2,
-            measured: Some((0.3, 3.0)),
-            measurement_error: None,
-            folder: PathBuf::from("dem-runs/tui-d2um-E3e5-s1"),
-        };
+        let outcome = super::super::dem::tests::settled_outcome();
         update(&mut app, Action::DemEnded(Box::new(Ok(outcome.clone()))));
         assert_eq!(app.dem, DemJob::Ended(outcome));
         assert_eq!(
             app.status,
-            "DEM run settled after 90000 steps in 21.0 s (1.50e7 particle-steps/s on 2 threads); stored in \
-             dem-runs/tui-d2um-E3e5-s1"
+            "DEM run settled after 17005 steps in 65.0 s (1.20e7 particle-steps/s on 2 threads); stored in \
+             dem-runs/tui-d10um-E1e6-s1"
         );
     }
 

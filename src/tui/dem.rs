@@ -257,23 +257,26 @@ fn ended_lines(outcome: &DemOutcome, coefficients: &Coefficients) -> Vec<String>
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
+    use crate::cli::dem::tests::report;
 
-    fn report(deposited: usize) -> Progress {
-        Progress {
-            steps: 100_000,
-            simulated_time_s: 0.01,
-            deposited,
+    /// A settled run at (10 um, 1e6 V/m) with the numbers of
+    /// data/validation/dem-validation.md (the TUI's other tests use it).
+    pub(in crate::tui) fn settled_outcome() -> DemOutcome {
+        DemOutcome {
+            diameter_m: 1e-5,
+            field_v_per_m: 1e6,
             particles: 3500,
-            kinetic_energy_j: 1e-15,
-            max_speed_m_per_s: 3.2e-5,
-            expected_fraction: 0.4,
-            step_limit: None,
-            settle_speed_m_per_s: 8e-6,
-            calm_steps: 120,
-            settle_steps: 2000,
-            max_time_s: 0.31,
+            status: "settled".to_string(),
+            reason: None,
+            steps: 17005,
+            wall_s: 65.0,
+            particle_steps_per_second: 1.2e7,
+            threads: 2,
+            measured: Some((0.5974, 5.548)),
+            measurement_error: None,
+            folder: PathBuf::from("dem-runs/tui-d10um-E1e6-s1"),
         }
     }
 
@@ -303,7 +306,10 @@ mod tests {
 
     #[test]
     fn a_falling_run_shows_its_share_of_the_expected_time_and_a_settling_one_what_it_waits_for() {
-        let falling = lines(&running(Some((report(1200), 10.0)), false), &Coefficients::thesis());
+        let falling = lines(
+            &running(Some((report(1200, 0.4), 10.0)), false),
+            &Coefficients::thesis(),
+        );
         assert_eq!(
             falling,
             [
@@ -315,7 +321,10 @@ mod tests {
         );
         // All down: 0.01 s simulated in 10 s, so the 0.30 s left to the cap
         // take at most 300 s.
-        let settling = lines(&running(Some((report(3500), 10.0)), false), &Coefficients::thesis());
+        let settling = lines(
+            &running(Some((report(3500, 0.4), 10.0)), false),
+            &Coefficients::thesis(),
+        );
         assert_eq!(
             settling[1..],
             [
@@ -327,14 +336,14 @@ mod tests {
         );
         let fast = Progress {
             max_speed_m_per_s: 2.213,
-            ..report(1200)
+            ..report(1200, 0.4)
         };
         assert_eq!(
             lines(&running(Some((fast, 10.0)), false), &Coefficients::thesis())[2],
             "1200/3500 down, v_max 2.21 m/s"
         );
         // Once settling, a particle that bounces free does not send it back.
-        let loose = lines(&running(Some((report(3499), 10.0)), true), &Coefficients::thesis());
+        let loose = lines(&running(Some((report(3499, 0.4), 10.0)), true), &Coefficients::thesis());
         assert!(loose[1].starts_with("coming down (3499/3500), "), "{}", loose[1]);
     }
 
@@ -342,20 +351,7 @@ mod tests {
     fn an_ended_run_sets_its_measurement_beside_the_reduced_models() {
         // Eq. 6.8 at (10 um, 1e6 V/m) is 0.5830 and Eq. 6.9 at 0.5974 is
         // 5.575 with the thesis coefficients (data/validation/dem-validation.md).
-        let outcome = DemOutcome {
-            diameter_m: 1e-5,
-            field_v_per_m: 1e6,
-            particles: 3500,
-            status: "settled".to_string(),
-            reason: None,
-            steps: 17005,
-            wall_s: 65.0,
-            particle_steps_per_second: 1.2e7,
-            threads: 2,
-            measured: Some((0.5974, 5.548)),
-            measurement_error: None,
-            folder: PathBuf::from("dem-runs/tui-d10um-E1e6-s1"),
-        };
+        let outcome = settled_outcome();
         let text = lines(&DemJob::Ended(outcome.clone()), &Coefficients::thesis());
         assert_eq!(
             text,

@@ -176,23 +176,7 @@ fn the_jobs_panel_offers_a_dem_run_then_shows_what_it_measured() {
         diameter_m: 1e-5,
         field_v_per_m: 1e6,
         particles: 3500,
-        progress: Some((
-            crate::dem::Progress {
-                steps: 100_000,
-                simulated_time_s: 0.01,
-                deposited: 3500,
-                particles: 3500,
-                kinetic_energy_j: 1e-15,
-                max_speed_m_per_s: 3.2e-5,
-                expected_fraction: 1.0,
-                step_limit: None,
-                settle_speed_m_per_s: 8e-6,
-                calm_steps: 120,
-                settle_steps: 2000,
-                max_time_s: 0.31,
-            },
-            10.0,
-        )),
+        progress: Some((crate::cli::dem::tests::report(3500, 1.0), 10.0)),
         settling: true,
         cancelling: false,
     });
@@ -204,20 +188,7 @@ fn the_jobs_panel_offers_a_dem_run_then_shows_what_it_measured() {
     ] {
         assert!(contains(&lines, needle), "missing '{needle}' in\n{}", lines.join("\n"));
     }
-    app.dem = super::dem::DemJob::Ended(super::dem::DemOutcome {
-        diameter_m: 1e-5,
-        field_v_per_m: 1e6,
-        particles: 3500,
-        status: "settled".to_string(),
-        reason: None,
-        steps: 17005,
-        wall_s: 65.0,
-        particle_steps_per_second: 1.2e7,
-        threads: 2,
-        measured: Some((0.5974, 5.548)),
-        measurement_error: None,
-        folder: "dem-runs/tui-d10um-E1e6-s1".into(),
-    });
+    app.dem = super::dem::DemJob::Ended(super::dem::tests::settled_outcome());
     // Every line fits the panel's six rows at the smallest screen.
     let lines = screen(&app, 80, 24);
     for needle in [

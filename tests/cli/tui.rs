@@ -48,6 +48,34 @@ impl Tmux {
     }
 }
 
+/// `dustcake tui` in a 120x40 tmux pane, run in `dir`; its exit status
+/// goes to the file returned.
+fn start_tui(dir: &Path, socket: &str) -> (Tmux, std::path::PathBuf) {
+    let exit_file = dir.join("exit");
+    let tmux = Tmux {
+        socket: format!("{socket}-{}", std::process::id()),
+        session: "dustcake".to_string(),
+    };
+    let script = format!(
+        "cd '{}' && '{}' tui; echo $? > '{}'",
+        dir.display(),
+        env!("CARGO_BIN_EXE_dustcake"),
+        exit_file.display()
+    );
+    tmux.command(&[
+        "new-session",
+        "-d",
+        "-s",
+        &tmux.session,
+        "-x",
+        "120",
+        "-y",
+        "40",
+        &script,
+    ]);
+    (tmux, exit_file)
+}
+
 impl Drop for Tmux {
     fn drop(&mut self) {
         let _ = Command::new("tmux").args(["-L", &self.socket, "kill-server"]).output();
@@ -77,28 +105,7 @@ fn tui_in_a_real_terminal_edits_the_diameter_and_exits_cleanly() {
         "tmux is needed for this test: apt-get install tmux"
     );
     let dir = tempfile::tempdir().unwrap();
-    let exit_file = dir.path().join("exit");
-    let tmux = Tmux {
-        socket: format!("dustcake-test-{}", std::process::id()),
-        session: "dustcake".to_string(),
-    };
-    let script = format!(
-        "cd '{}' && '{}' tui; echo $? > '{}'",
-        dir.path().display(),
-        env!("CARGO_BIN_EXE_dustcake"),
-        exit_file.display()
-    );
-    tmux.command(&[
-        "new-session",
-        "-d",
-        "-s",
-        &tmux.session,
-        "-x",
-        "120",
-        "-y",
-        "40",
-        &script,
-    ]);
+    let (tmux, exit_file) = start_tui(dir.path(), "dustcake-test");
     // Table 6.3 opens: rho 0.5830 at d = 10 um (physics.md).
     tmux.wait_for("packing fraction 0.5830");
     // Edit the diameter (the first field): Enter, clear the old text, type 20um.
@@ -123,28 +130,7 @@ fn tui_in_a_real_terminal_edits_the_diameter_and_exits_cleanly() {
 #[test]
 fn tui_runs_the_dem_in_the_background_and_quitting_stores_the_run() {
     let dir = tempfile::tempdir().unwrap();
-    let exit_file = dir.path().join("exit");
-    let tmux = Tmux {
-        socket: format!("dustcake-test-dem-{}", std::process::id()),
-        session: "dustcake".to_string(),
-    };
-    let script = format!(
-        "cd '{}' && '{}' tui; echo $? > '{}'",
-        dir.path().display(),
-        env!("CARGO_BIN_EXE_dustcake"),
-        exit_file.display()
-    );
-    tmux.command(&[
-        "new-session",
-        "-d",
-        "-s",
-        &tmux.session,
-        "-x",
-        "120",
-        "-y",
-        "40",
-        &script,
-    ]);
+    let (tmux, exit_file) = start_tui(dir.path(), "dustcake-test-dem");
     tmux.wait_for("no DEM run yet");
     tmux.keys(&["d"]);
     tmux.wait_for("DEM 10 µm, 10 kV/cm, N 3500");
