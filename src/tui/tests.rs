@@ -85,6 +85,16 @@ fn help_overlay_lists_the_keys() {
     for needle in ["keys (Esc closes)", "switch circuit", "export the decay chart", "quit"] {
         assert!(contains(&lines, needle), "missing '{needle}'");
     }
+    // Every entry whole at the smallest screen.
+    let small = screen(&app, 80, 24);
+    for needle in [
+        "export the decay chart (SVG) and predictions (CSV)",
+        "measure this d and E with the DEM (in the background)",
+        "cancel the DEM run (its packing is kept)",
+        "1.56e7/cm2/min, 1g/m2/s.",
+    ] {
+        assert!(contains(&small, needle), "missing '{needle}' in\n{}", small.join("\n"));
+    }
     update(&mut app, Action::Escape);
     assert!(!contains(&screen(&app, 100, 30), "keys (Esc closes)"));
 }

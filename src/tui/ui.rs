@@ -368,14 +368,15 @@ pub const HELP: &[(&str, &str)] = &[
     ("p", "load a preset"),
     ("s", "save the scene as a TOML preset"),
     ("e", "export the decay chart (SVG) and predictions (CSV)"),
-    ("d", "measure this d and E with the DEM, in the background"),
-    ("x", "cancel the DEM run (its packing is stored as it stands)"),
+    ("d", "measure this d and E with the DEM (in the background)"),
+    ("x", "cancel the DEM run (its packing is kept)"),
     ("?", "this help"),
     ("q  Ctrl-C", "quit"),
 ];
 
 fn render_help(frame: &mut Frame, area: Rect) {
-    let popup = centered(area, 64, HELP.len() as u16 + 4);
+    // 72 columns: the longest entry and the units line fit whole at 80x24.
+    let popup = centered(area, 72, HELP.len() as u16 + 4);
     frame.render_widget(Clear, popup);
     let mut lines: Vec<Line> = HELP
         .iter()
