@@ -32,6 +32,10 @@ pub fn scene_for(diameter_m: f64, field_v_per_m: f64) -> DemScene {
     scene
 }
 
+/// How far a settled DEM point may lie from Eqs. 6.8 and 6.9 before the
+/// panel says the models are off there: the aim for the DEM, 15 %.
+pub const MODEL_AIM: f64 = 0.15;
+
 /// A run under way.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DemRunning {
@@ -186,11 +190,7 @@ fn running_lines(run: &DemRunning) -> Vec<String> {
                 } else {
                     "settling".to_string()
                 };
-                lines.push(format!(
-                    "{label}, {}, at most {} more",
-                    clock(*elapsed_s),
-                    rounded_up(left_s)
-                ));
+                lines.push(format!("{label}, {}, ≤ {} left", clock(*elapsed_s), rounded_up(left_s)));
                 lines.push(format!(
                     "v_max {} (calm < {:.1e})",
                     speed(p.max_speed_m_per_s),
@@ -223,22 +223,33 @@ fn ended_lines(outcome: &DemOutcome, coefficients: &Coefficients) -> Vec<String>
             if outcome.status != "settled" {
                 lines.push("as it stood, not settled:".to_string());
             }
-            lines.push(
-                match model::packing_fraction(outcome.diameter_m, outcome.field_v_per_m, coefficients) {
-                    Ok(model) => format!(
-                        "ρ {packing_fraction:.4} (Eq 6.8 {model:.4} {})",
-                        deviation(packing_fraction, model)
-                    ),
-                    Err(e) => format!("ρ {packing_fraction:.4}; Eq 6.8: {e}"),
-                },
-            );
-            lines.push(match model::coordination_number(packing_fraction, coefficients) {
+            let packing_model = model::packing_fraction(outcome.diameter_m, outcome.field_v_per_m, coefficients);
+            let coordination_model = model::coordination_number(packing_fraction, coefficients);
+            lines.push(match &packing_model {
+                Ok(model) => format!(
+                    "ρ {packing_fraction:.4} (Eq 6.8 {model:.4} {})",
+                    deviation(packing_fraction, *model)
+                ),
+                Err(e) => format!("ρ {packing_fraction:.4}; Eq 6.8: {e}"),
+            });
+            lines.push(match &coordination_model {
                 Ok(model) => format!(
                     "z {coordination:.3} (Eq 6.9 {model:.3} {})",
-                    deviation(coordination, model)
+                    deviation(coordination, *model)
                 ),
                 Err(e) => format!("z {coordination:.3}; Eq 6.9: {e}"),
             });
+            // The DEM's own aim against Eq. 6.8 is +-15 % (the thesis's DEM
+            // lies within 10 %): beyond it, the reduced models' answers at
+            // this point deserve less trust (data/validation/README.md).
+            let beyond = |measured: f64, model: &Result<f64, model::ModelError>| {
+                model.as_ref().is_ok_and(|m| (measured / m - 1.0).abs() > MODEL_AIM)
+            };
+            if outcome.status == "settled"
+                && (beyond(packing_fraction, &packing_model) || beyond(coordination, &coordination_model))
+            {
+                lines.push(format!("models off > {:.0} % at this point", 100.0 * MODEL_AIM));
+            }
         }
         None => lines.push(format!(
             "no measurements: {}",
@@ -252,7 +263,7 @@ fn ended_lines(outcome: &DemOutcome, coefficients: &Coefficients) -> Vec<String>
         outcome.steps,
         clock(outcome.wall_s)
     ));
-    lines.push(format!("stored in {}", outcome.folder.display()));
+    lines.push(format!("in {}", outcome.folder.display()));
     lines
 }
 
@@ -328,7 +339,7 @@ pub(super) mod tests {
         assert_eq!(
             settling[1..],
             [
-                "settling, 0:10, at most 5.0 min more",
+                "settling, 0:10, ≤ 5.0 min left",
                 "v_max 3.2e-5 m/s (calm < 8.0e-6)",
                 "calm 120/2000 steps",
                 "x cancels (packing is kept)",
@@ -360,9 +371,20 @@ pub(super) mod tests {
                 "ρ 0.5974 (Eq 6.8 0.5830 +2.5 %)",
                 "z 5.548 (Eq 6.9 5.575 -0.5 %)",
                 "N 3500, 17005 steps in 1:05",
-                "stored in dem-runs/tui-d10um-E1e6-s1",
+                "in dem-runs/tui-d10um-E1e6-s1",
             ]
         );
+        // (1 um, 1e5 V/m), the default scene's worst but one (-30.2 % against
+        // Eq. 6.8, data/validation/dem-validation.md), says the models are off.
+        let off = DemOutcome {
+            diameter_m: 1e-6,
+            field_v_per_m: 1e5,
+            measured: Some((0.2415, 2.315)),
+            ..outcome.clone()
+        };
+        let text = lines(&DemJob::Ended(off), &Coefficients::thesis());
+        assert_eq!(text[1], "ρ 0.2415 (Eq 6.8 0.3458 -30.2 %)");
+        assert_eq!(text[3], "models off > 15 % at this point");
         // A cancelled run says so, and why it has no numbers.
         let cancelled = DemOutcome {
             status: "cancelled".to_string(),

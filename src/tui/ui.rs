@@ -124,7 +124,17 @@ fn render_jobs(frame: &mut Frame, app: &App, area: Rect) {
         DemJob::Failed(_) => Style::new().fg(Color::Red),
         DemJob::Running(_) | DemJob::Ended(_) => Style::new(),
     };
-    let lines: Vec<Line> = text.into_iter().map(Line::from).collect();
+    // The warning reads in words; the colour only draws the eye to it.
+    let lines: Vec<Line> = text
+        .into_iter()
+        .map(|line| {
+            if line.starts_with("models off") {
+                Line::styled(line, Style::new().fg(Color::Yellow).bold())
+            } else {
+                Line::from(line)
+            }
+        })
+        .collect();
     frame.render_widget(
         Paragraph::new(lines)
             .style(style)
