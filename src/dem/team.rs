@@ -176,6 +176,13 @@ impl PairRecords {
         self.output[pair].0[7].load(RELAXED) & TOUCHING_FLAG != 0
     }
 
+    /// The flags word of the pair's line as the last step left it: zero
+    /// for a silent pair, whose other seven words are zero too.
+    #[inline]
+    fn flags(&self, pair: usize) -> u64 {
+        self.output[pair].0[7].load(RELAXED)
+    }
+
     #[inline]
     fn set_history(&self, pair: usize, value: [f64; 3]) {
         for (word, v) in self.history[pair].iter().zip(value) {
@@ -1101,6 +1108,7 @@ fn pair_pass(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, 
         // alone, see `PairRecords`); a touching one is also queued, with
         // whether it touched before, and written in full when its batch
         // is drained.
+        let flags_before = records.flags(pair);
         batch.pending[batch.len] = Pending {
             pair,
             i,
@@ -1108,7 +1116,7 @@ fn pair_pass(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, 
             d,
             distance,
             gap,
-            touched_before: records.touched_before(pair),
+            touched_before: flags_before & TOUCHING_FLAG != 0,
         };
         batch.len += usize::from(touching);
         if material.hamaker_j > 0.0 {
@@ -1129,8 +1137,13 @@ fn pair_pass(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, 
                     touching: false,
                 },
             );
-        } else {
-            // Without cohesion a pair not touching exerts nothing.
+        } else if !touching && flags_before != 0 {
+            // Without cohesion a pair not touching exerts nothing. A line
+            // already silent stays as it is (all zeros), and a touching
+            // pair's line is written whole when its batch is drained, so
+            // only a pair that has just come apart is written here: seven
+            // stores fewer for every other pair, and a branch that almost
+            // always goes the same way (pairs rarely change state).
             records.set_silent(pair);
         }
         if batch.len == lanes::LANES {
