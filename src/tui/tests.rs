@@ -31,6 +31,13 @@ fn contains(lines: &[String], needle: &str) -> bool {
     lines.iter().any(|line| line.contains(needle))
 }
 
+/// Asserts that the screen shows every one of `needles`, printing it if not.
+fn assert_shows(lines: &[String], needles: &[&str]) {
+    for needle in needles {
+        assert!(contains(lines, needle), "missing '{needle}' in\n{}", lines.join("\n"));
+    }
+}
+
 fn assert_main_screen(lines: &[String]) {
     let text = lines.join("\n");
     // Title, the scene panel with units, the predictions of Table 6.3
@@ -87,14 +94,15 @@ fn help_overlay_lists_the_keys() {
     }
     // Every entry whole at the smallest screen.
     let small = screen(&app, 80, 24);
-    for needle in [
-        "export the decay chart (SVG) and predictions (CSV)",
-        "measure this d and E with the DEM (in the background)",
-        "cancel the DEM run (its packing is kept)",
-        "1.56e7/cm2/min, 1g/m2/s.",
-    ] {
-        assert!(contains(&small, needle), "missing '{needle}' in\n{}", small.join("\n"));
-    }
+    assert_shows(
+        &small,
+        &[
+            "export the decay chart (SVG) and predictions (CSV)",
+            "measure this d and E with the DEM (in the background)",
+            "cancel the DEM run (its packing is kept)",
+            "1.56e7/cm2/min, 1g/m2/s.",
+        ],
+    );
     update(&mut app, Action::Escape);
     assert!(!contains(&screen(&app, 100, 30), "keys (Esc closes)"));
 }
@@ -191,25 +199,27 @@ fn the_jobs_panel_offers_a_dem_run_then_shows_what_it_measured() {
         cancelling: false,
     });
     let lines = screen(&app, 80, 24);
-    for needle in [
-        "DEM 10 µm, 10 kV/cm, N 3500",
-        "calm 120/2000 steps",
-        "x cancels (packing is kept)",
-    ] {
-        assert!(contains(&lines, needle), "missing '{needle}' in\n{}", lines.join("\n"));
-    }
+    assert_shows(
+        &lines,
+        &[
+            "DEM 10 µm, 10 kV/cm, N 3500",
+            "calm 120/2000 steps",
+            "x cancels (packing is kept)",
+        ],
+    );
     app.dem = super::dem::DemJob::Ended(super::dem::tests::settled_outcome());
     // Every line fits the panel's six rows at the smallest screen.
     let lines = screen(&app, 80, 24);
-    for needle in [
-        "DEM 10 µm, 10 kV/cm: settled",
-        "ρ 0.5974 (Eq 6.8 0.5830 +2.5 %)",
-        "z 5.548 (Eq 6.9 5.575 -0.5 %)",
-        "N 3500, 17005 steps in 1:05",
-        "dem-runs/tui-d10um-E1e6-s1",
-    ] {
-        assert!(contains(&lines, needle), "missing '{needle}' in\n{}", lines.join("\n"));
-    }
+    assert_shows(
+        &lines,
+        &[
+            "DEM 10 µm, 10 kV/cm: settled",
+            "ρ 0.5974 (Eq 6.8 0.5830 +2.5 %)",
+            "z 5.548 (Eq 6.9 5.575 -0.5 %)",
+            "N 3500, 17005 steps in 1:05",
+            "dem-runs/tui-d10um-E1e6-s1",
+        ],
+    );
 }
 
 /// The background job the event loop starts for `d`: a small strong-field
