@@ -167,11 +167,16 @@ fn running_lines(run: &DemRunning) -> Vec<String> {
         Some((p, elapsed_s)) => {
             let phase = run_phase(p, run.settling);
             if phase == RunPhase::Falling {
-                lines.push(format!(
-                    "falling, {:.0} % of expected, {}",
-                    100.0 * run_fraction(p, phase),
-                    clock(*elapsed_s)
-                ));
+                // The ETA of the fall at the pace so far, as the CLI's bar
+                // has it: the expected time says when the cloud should be
+                // down, not when the packing will be still.
+                let fraction = run_fraction(p, phase);
+                let eta = if fraction > 0.0 {
+                    format!(", ~{} left", clock(elapsed_s * (1.0 - fraction) / fraction))
+                } else {
+                    String::new()
+                };
+                lines.push(format!("falling {:.0} %, {}{eta}", 100.0 * fraction, clock(*elapsed_s)));
                 lines.push(format!(
                     "{}/{} down, v_max {}",
                     p.deposited,
@@ -325,7 +330,7 @@ pub(super) mod tests {
             falling,
             [
                 "DEM 10 µm, 10 kV/cm, N 3500",
-                "falling, 40 % of expected, 0:10",
+                "falling 40 %, 0:10, ~0:15 left",
                 "1200/3500 down, v_max 3.2e-5 m/s",
                 "x cancels (packing is kept)",
             ]
