@@ -578,12 +578,7 @@ pub fn progress_message(p: &crate::dem::Progress, phase: RunPhase, elapsed: std:
             p.simulated_time_s, p.deposited, p.particles, p.kinetic_energy_j, p.max_speed_m_per_s
         );
     }
-    let pace = p.simulated_time_s / elapsed.as_secs_f64().max(1e-9);
-    let left_s = if pace > 0.0 {
-        (p.max_time_s - p.simulated_time_s).max(0.0) / pace
-    } else {
-        f64::INFINITY
-    };
+    let left_s = wall_left_to_cap_s(p, elapsed.as_secs_f64());
     // Past the expected time with particles still in the air (a slow
     // tail, or one bounced free), the run is not settling yet.
     let (label, down) = if p.deposited < p.particles {
@@ -600,6 +595,18 @@ pub fn progress_message(p: &crate::dem::Progress, phase: RunPhase, elapsed: std:
         p.settle_steps,
         p.max_time_s,
     )
+}
+
+/// The most wall time a run can still take: the simulated time left to
+/// its cap at the pace so far (`elapsed_s` of wall since it began);
+/// infinite before any time has passed.
+pub fn wall_left_to_cap_s(p: &crate::dem::Progress, elapsed_s: f64) -> f64 {
+    let pace = p.simulated_time_s / elapsed_s.max(1e-9);
+    if pace > 0.0 {
+        (p.max_time_s - p.simulated_time_s).max(0.0) / pace
+    } else {
+        f64::INFINITY
+    }
 }
 
 /// A wall-time bound in the largest unit that keeps it at or above 1,

@@ -8,7 +8,7 @@
 
 use std::path::PathBuf;
 
-use crate::cli::dem::{RunPhase, rounded_up, run_fraction, run_phase};
+use crate::cli::dem::{RunPhase, rounded_up, run_fraction, run_phase, wall_left_to_cap_s};
 use crate::dem::{DemScene, Progress, SizeDistribution};
 use crate::model::{self, Coefficients};
 use crate::units::{self, LENGTH_DISPLAY, Pretty};
@@ -184,12 +184,7 @@ fn running_lines(run: &DemRunning) -> Vec<String> {
                     speed(p.max_speed_m_per_s)
                 ));
             } else {
-                let pace = p.simulated_time_s / elapsed_s.max(1e-9);
-                let left_s = if pace > 0.0 {
-                    (p.max_time_s - p.simulated_time_s).max(0.0) / pace
-                } else {
-                    f64::INFINITY
-                };
+                let left_s = wall_left_to_cap_s(p, *elapsed_s);
                 let label = if p.deposited < p.particles {
                     format!("coming down ({}/{})", p.deposited, p.particles)
                 } else {
