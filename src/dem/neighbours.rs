@@ -8,7 +8,9 @@
 //! The list works in the cell order of its build: slot `a` holds particle
 //! `order[a]`, so particles that are near in space are near in memory and
 //! each worker's slots are one region of the box (LIGGGHTS sorts its atoms
-//! by bin for the same reason). Pairs keep the meaning they have in
+//! by bin for the same reason). Within each of eight runs of that order the
+//! free particles, which can touch nothing before the next build, go last
+//! (see [`NeighbourList::free`]). Pairs keep the meaning they have in
 //! particle numbers, so no result depends on the order: a pair belongs to
 //! the row of its lower particle number, rows are sorted by the partner's
 //! number, and each particle's pairs as partner are sorted by the lower
@@ -78,7 +80,17 @@ pub struct NeighbourList {
     pub gather: Vec<u32>,
     /// Builds so far.
     pub builds: u64,
+    /// Whether each slot holds a free particle: one with no pair in the
+    /// list, further from the plate than the reach. Until the next build
+    /// it can touch nothing and feel no van der Waals pull (it moves less
+    /// than half the skin), so its step needs nothing but its own state.
+    pub free: Vec<bool>,
 }
+
+/// The runs of the cell order in which free particles are put last (see
+/// [`NeighbourList::finish`]): a fixed number, so that the list does not
+/// depend on how many threads build or use it.
+const FREE_PARTS: usize = 8;
 
 /// The bit of a [`NeighbourList::gather`] entry that marks a pair gathered
 /// by its partner (which takes the pair's force with the opposite sign).
@@ -248,21 +260,70 @@ impl NeighbourList {
     pub fn finish(&mut self, plan: Plan, rows: Vec<Rows>) {
         let n = plan.order.len();
         let Plan {
-            order, rank, reference, ..
+            order: cell_order,
+            reference: cell_reference,
+            slot_radius,
+            geometry,
+            ..
         } = plan;
-        let mut offsets = Vec::with_capacity(n + 1);
-        offsets.push(0);
+        let mut cell_offsets = Vec::with_capacity(n + 1);
+        cell_offsets.push(0);
         let mut partners = Vec::new();
         let mut history = Vec::new();
         for (counts, p, h) in rows {
             for count in counts {
-                let last = *offsets.last().unwrap_or(&0);
-                offsets.push(last + count);
+                let last = *cell_offsets.last().unwrap_or(&0);
+                cell_offsets.push(last + count);
             }
             partners.extend(p);
             history.extend(h);
         }
-        assert_eq!(offsets.len(), n + 1, "the rows cover every slot");
+        assert_eq!(cell_offsets.len(), n + 1, "the rows cover every slot");
+        // Within each of [`FREE_PARTS`] runs of the cell order, the free
+        // particles go last (both kinds in cell order), so that they fill
+        // whole chunks of a worker's particles while each worker keeps its
+        // region of the box. A free slot has an empty row and is nobody's
+        // partner, so the pairs keep their order (and their histories their
+        // places); only the partners' slots are renamed. Pairs and sums
+        // over a particle's pairs go by particle numbers, so no force
+        // changes by a bit.
+        let mut partnered = vec![false; n];
+        for &b in &partners {
+            partnered[b as usize] = true;
+        }
+        let free: Vec<bool> = (0..n)
+            .map(|a| {
+                cell_offsets[a + 1] == cell_offsets[a]
+                    && !partnered[a]
+                    && cell_reference[a][1] - slot_radius[a] > geometry.reach
+            })
+            .collect();
+        let mut old_of: Vec<usize> = Vec::with_capacity(n);
+        for part in 0..FREE_PARTS {
+            let run = part * n / FREE_PARTS..(part + 1) * n / FREE_PARTS;
+            old_of.extend(run.clone().filter(|&a| !free[a]));
+            old_of.extend(run.filter(|&a| free[a]));
+        }
+        let free: Vec<bool> = old_of.iter().map(|&a| free[a]).collect();
+        let mut new_of = vec![0u32; n];
+        for (slot, &a) in old_of.iter().enumerate() {
+            new_of[a] = slot as u32;
+        }
+        for b in partners.iter_mut() {
+            *b = new_of[*b as usize];
+        }
+        let order: Vec<u32> = old_of.iter().map(|&a| cell_order[a]).collect();
+        let reference: Vec<[f64; 3]> = old_of.iter().map(|&a| cell_reference[a]).collect();
+        let mut rank = vec![0u32; n];
+        for (slot, &i) in order.iter().enumerate() {
+            rank[i as usize] = slot as u32;
+        }
+        let mut offsets = Vec::with_capacity(n + 1);
+        offsets.push(0);
+        for &a in &old_of {
+            let last = *offsets.last().unwrap_or(&0);
+            offsets.push(last + cell_offsets[a + 1] - cell_offsets[a]);
+        }
         // The transpose, by a counting sort of the partners over the rows in
         // ascending particle number (stable, so each slot's pairs as
         // partner are sorted by the row owner's number).
@@ -313,6 +374,7 @@ impl NeighbourList {
             gather_offsets,
             gather,
             builds: self.builds + 1,
+            free,
         };
     }
 }
@@ -558,6 +620,69 @@ mod tests {
         assert_eq!(parts.gather_offsets, whole.gather_offsets);
         assert_eq!(parts.gather, whole.gather);
         assert_eq!(parts.builds, whole.builds);
+    }
+
+    /// A free particle is one that can meet nothing before the next build:
+    /// no pair listed, neither as row nor as partner, and further from the
+    /// plate than the reach. The free ones go after the others within each
+    /// of the runs of the cell order, so that they fill whole chunks, and
+    /// the pairs stay those of the particles (checked against every pair
+    /// of the cloud).
+    #[test]
+    fn free_particles_are_those_that_can_meet_nothing_and_go_last_in_their_run() {
+        // Heights from below the plate's reach up: some particles near the
+        // plate, some in pairs, most alone in the dilute part.
+        let (positions, radii, geometry) = random_cloud(3, 700, 0.2..0.5, (12.0, 40.0, 12.0));
+        let mut list = NeighbourList::default();
+        list.rebuild(&positions, &radii, &geometry, 2);
+        let n = positions.len();
+        let mut paired = vec![false; n];
+        let mut pairs = Vec::new();
+        for i in 0..n {
+            for j in i + 1..n {
+                let (p, q) = (positions[i], positions[j]);
+                let dx = periodic(q[0] - p[0], geometry.side_x);
+                let dz = periodic(q[2] - p[2], geometry.side_z);
+                let dy = q[1] - p[1];
+                let range = radii[i] + radii[j] + geometry.reach;
+                if dx * dx + dy * dy + dz * dz < range * range {
+                    paired[i] = true;
+                    paired[j] = true;
+                    pairs.push((i as u32, j as u32));
+                }
+            }
+        }
+        let mut listed: Vec<(u32, u32)> = (0..n)
+            .flat_map(|a| {
+                let order = &list.order;
+                let partners = &list.partners;
+                (list.offsets[a]..list.offsets[a + 1]).map(move |k| (order[a], order[partners[k] as usize]))
+            })
+            .collect();
+        listed.sort_unstable();
+        assert_eq!(listed, pairs, "every pair in range, once, by particle numbers");
+        let expected_free = |i: usize| !paired[i] && positions[i][1] - radii[i] > geometry.reach;
+        let free_count = (0..n).filter(|&i| expected_free(i)).count();
+        assert!(
+            free_count > 100 && free_count < n - 100,
+            "both kinds: {free_count} free of {n}"
+        );
+        for (a, &i) in list.order.iter().enumerate() {
+            assert_eq!(list.free[a], expected_free(i as usize), "slot {a}, particle {i}");
+        }
+        // Each run of the cell order: the same particles, the others first.
+        let cell_order = Plan::new(&positions, &radii, &geometry).order;
+        for part in 0..FREE_PARTS {
+            let run = part * n / FREE_PARTS..(part + 1) * n / FREE_PARTS;
+            let cells = &cell_order[run.clone()];
+            let expected: Vec<u32> = cells
+                .iter()
+                .filter(|&&i| !expected_free(i as usize))
+                .chain(cells.iter().filter(|&&i| expected_free(i as usize)))
+                .copied()
+                .collect();
+            assert_eq!(list.order[run].to_vec(), expected, "run {part}");
+        }
     }
 
     /// `n` spheres of radii in `radii` placed at random in a box of the

@@ -27,8 +27,8 @@ use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use super::lanes;
 use super::neighbours::{AS_PARTNER, Geometry, NeighbourList, Plan, Rows, periodic, wrap};
 use super::{
-    Constants, DemError, FieldSpec, HistorySample, Material, Progress, RollingLoad, RunStatus, add, cross, dot, forces,
-    kick, kick_linear, local_field, scale, sub,
+    Constants, DemError, FieldShape, FieldSpec, HistorySample, Material, Progress, RollingLoad, RunStatus, add, cross,
+    dot, forces, kick, kick_linear, local_field, scale, sub,
 };
 
 /// Words per particle in the shared kinematics: position, velocity, spin.
@@ -518,6 +518,8 @@ fn prebuild(shared: &Shared<'_>, me: usize, times: &mut PhaseTimes) {
     }
     let began = std::time::Instant::now();
     let n = team.radius.len();
+    // Every worker's free chunks are in the kinematics (`publish_free`).
+    shared.barrier.wait();
     if me == 0 {
         let mut positions = vec![[0.0; 3]; n];
         let mut radii = vec![0.0; n];
@@ -768,6 +770,8 @@ fn steps(
     );
     let mut batch = Batch::default();
     let mut mark = std::time::Instant::now();
+    // Whether the free chunks hold the next state (see `ChunkState::carried`).
+    let mut carried = false;
     loop {
         if at == Start::Drift {
             let moved = kick_and_drift(shared, own);
@@ -815,12 +819,14 @@ fn steps(
         );
         let particle = number(team, particle);
         if let Err(e) = check_overlap(team, clock.steps, ratio, particle) {
+            publish_free(shared, own, states, carried);
             return (End::Failed(e), clock);
         }
 
         // Gather, plate, field, second half kick.
         let kick_after = !matches!(goal, Goal::Initial);
-        let stats = particle_pass(shared, &law, own, states, kick_after, drift_ahead);
+        let stats = particle_pass(shared, &law, own, states, kick_after, drift_ahead, carried);
+        carried = kick_after && drift_ahead;
         *passed = true;
         let slot = &shared.slots[me];
         store_f64(&slot.max_speed_sq, stats.max_speed_sq);
@@ -953,6 +959,7 @@ fn steps(
         if drifted {
             let moved = shared.slots.iter().map(|s| load_f64(&s.moved_sq)).fold(0.0, f64::max);
             if moved > 0.25 * skin * skin || team.list_stale {
+                publish_free(shared, own, states, carried);
                 prebuild(shared, me, times);
                 return (End::Rebuild, clock);
             }
@@ -1311,6 +1318,11 @@ struct ChunkState {
     rolling: [f64; CHUNK],
     /// Touching pairs and plate.
     contacts: [u32; CHUNK],
+    /// A chunk of free particles (see [`NeighbourList::free`]) keeps
+    /// the next step's position, velocity and spin here, instead of in the
+    /// shared kinematics, which nobody else reads for it until the segment
+    /// ends ([`publish_free`]).
+    carried: [[[f64; CHUNK]; 3]; 3],
 }
 
 /// One chunk's scratch, lane by lane: what the per-particle part of the
@@ -1326,9 +1338,7 @@ struct Chunk {
     finite: [bool; CHUNK],
     /// After the drift ahead: the next step's position, velocity and spin,
     /// and the squared displacement since the list was built.
-    next_position: [[f64; CHUNK]; 3],
-    next_velocity: [[f64; CHUNK]; 3],
-    next_omega: [[f64; CHUNK]; 3],
+    next: [[[f64; CHUNK]; 3]; 3],
     moved_sq: [f64; CHUNK],
 }
 
@@ -1352,6 +1362,7 @@ fn particle_pass(
     states: &mut [ChunkState],
     kick_after: bool,
     drift_ahead: bool,
+    carried: bool,
 ) -> ParticleStats {
     let team = &shared.team;
     let mut stats = ParticleStats {
@@ -1375,10 +1386,21 @@ fn particle_pass(
     let mut group_kinetic = 0.0;
     for state in states.iter_mut() {
         let len = (range.end - start).min(CHUNK);
-        gather_and_plate(shared, law, &mut plate, own, start, len, &mut chunk, state);
+        // A free chunk in a run keeps its next state to itself.
+        let free = kick_after && drift_ahead && chunk_is_free(team, start, len);
+        let from_carried = free && carried;
+        let turns = if from_carried {
+            free_chunk(team, len, &mut chunk, state)
+        } else {
+            gather_and_plate(shared, law, &mut plate, own, start, len, &mut chunk, state);
+            turning(state, len)
+        };
         let props = Props::of(team, start, &mut padded);
-        lanes.advance(kick_after, drift_ahead, turning(state, len), &mut chunk, state, &props);
+        lanes.advance(kick_after, drift_ahead, turns, from_carried, &mut chunk, state, &props);
         let kin = team.kinematics;
+        if free && !from_carried {
+            state.carried = chunk.next;
+        }
         for lane in 0..len {
             let i = start + lane;
             let c = &chunk;
@@ -1396,9 +1418,11 @@ fn particle_pass(
                 stats.wall_worst = (c.wall_overlap_ratio[lane], i);
             }
             if kick_after && drift_ahead {
-                kin.set(i, 0, lane_of(&c.next_position, lane));
-                kin.set(i, 1, lane_of(&c.next_velocity, lane));
-                kin.set(i, 2, lane_of(&c.next_omega, lane));
+                if !free {
+                    for (field, values) in c.next.iter().enumerate() {
+                        kin.set(i, field, lane_of(values, lane));
+                    }
+                }
                 stats.moved_sq = stats.moved_sq.max(c.moved_sq[lane]);
             }
         }
@@ -1409,6 +1433,70 @@ fn particle_pass(
         }
     }
     stats
+}
+
+/// Whether the `len` slots from `start` all hold free particles (see
+/// [`NeighbourList::free`]); none do when the list does not know every
+/// particle.
+fn chunk_is_free(team: &Team<'_>, start: usize, len: usize) -> bool {
+    let free = &team.list.free;
+    !team.list_stale && free.len() == team.radius.len() && free[start..start + len].iter().all(|&f| f)
+}
+
+/// A free chunk's inputs to the lanes beside its carried state, which
+/// [`gather_and_plate`] would give it bit for bit: the local field and no
+/// plate overlap; and whether it may turn ([`turning`] with no torque and
+/// no rolling resistance, the sums of no pairs). Its torques, rolling sums
+/// and contact counts stay the zeros the segment's first pass gave it.
+fn free_chunk(team: &Team<'_>, len: usize, c: &mut Chunk, s: &ChunkState) -> bool {
+    let mut any = 0u64;
+    for lane in 0..len {
+        for d in 0..3 {
+            any |= s.carried[2][d][lane].to_bits();
+        }
+    }
+    let turns = any != 0;
+    let constants = team.constants;
+    for lane in 0..len {
+        c.wall_overlap_ratio[lane] = 0.0;
+    }
+    if team.field.shape == FieldShape::Uniform {
+        // What `local_field` gives for a uniform field, without its call.
+        c.field = [team.field.field_v_per_m; CHUNK];
+        return turns;
+    }
+    for lane in 0..len {
+        c.field[lane] = local_field(
+            &team.field,
+            constants.side_x_m,
+            constants.side_z_m,
+            s.carried[0][0][lane],
+            s.carried[0][2][lane],
+        );
+    }
+    turns
+}
+
+/// Writes the worker's free chunks' next state to the shared kinematics,
+/// where the rest of the run looks for it: before a list build, or a
+/// failure, ends the segment. `carried` is whether a pass has left it.
+fn publish_free(shared: &Shared<'_>, own: &Own<'_>, states: &[ChunkState], carried: bool) {
+    if !carried {
+        return;
+    }
+    let (team, kin) = (&shared.team, shared.team.kinematics);
+    let range = own.range.clone();
+    for (state, start) in states.iter().zip(range.clone().step_by(CHUNK)) {
+        let len = (range.end - start).min(CHUNK);
+        if !chunk_is_free(team, start, len) {
+            continue;
+        }
+        for lane in 0..len {
+            for (field, values) in state.carried.iter().enumerate() {
+                kin.set(start + lane, field, lane_of(values, lane));
+            }
+        }
+    }
 }
 
 /// The chunk's particles from `start`, one by one: their state, their pair
@@ -1708,30 +1796,33 @@ impl Lanes {
     /// [`Lanes::lanes`] for this pass (`kick_after`, `drift_ahead`), this
     /// chunk (`turning`, see [`turning`]) and the scene's image force: each
     /// combination is its own loop, free of what it does not need.
+    #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     fn advance(
         &self,
         kick_after: bool,
         drift_ahead: bool,
         turning: bool,
+        free: bool,
         c: &mut Chunk,
         s: &mut ChunkState,
         p: &Props<'_>,
     ) {
         macro_rules! with_flags {
-            ($kick:literal, $ahead:literal) => {
+            ($kick:literal, $ahead:literal, $free:literal) => {
                 match (turning, self.image_force) {
-                    (true, true) => self.lanes::<$kick, $ahead, true, true>(c, s, p),
-                    (true, false) => self.lanes::<$kick, $ahead, true, false>(c, s, p),
-                    (false, true) => self.lanes::<$kick, $ahead, false, true>(c, s, p),
-                    (false, false) => self.lanes::<$kick, $ahead, false, false>(c, s, p),
+                    (true, true) => self.lanes::<$kick, $ahead, true, true, $free>(c, s, p),
+                    (true, false) => self.lanes::<$kick, $ahead, true, false, $free>(c, s, p),
+                    (false, true) => self.lanes::<$kick, $ahead, false, true, $free>(c, s, p),
+                    (false, false) => self.lanes::<$kick, $ahead, false, false, $free>(c, s, p),
                 }
             };
         }
-        match (kick_after, drift_ahead) {
-            (true, true) => with_flags!(true, true),
-            (true, false) => with_flags!(true, false),
-            (false, _) => with_flags!(false, false),
+        match (kick_after, drift_ahead, free) {
+            (true, true, true) => with_flags!(true, true, true),
+            (true, true, false) => with_flags!(true, true, false),
+            (true, false, _) => with_flags!(true, false, false),
+            (false, _, _) => with_flags!(false, false, false),
         }
     }
 
@@ -1739,9 +1830,12 @@ impl Lanes {
     /// (`KICK`), kinetic energy, and the next step's first half kick and
     /// drift (`AHEAD`), for every lane: the operations of one particle at a
     /// time (`kick`, `drift`), without branches. Without `TURNING` (see
-    /// [`turning`]) the spins are carried as they are.
+    /// [`turning`]) the spins are carried as they are. With `FREE` (a free
+    /// chunk in a run, see [`free_chunk`]) the state comes from the chunk's
+    /// carried one and the next state goes back there, and the sums of
+    /// pairs and plate are the zeros they would be.
     #[inline(always)]
-    fn lanes<const KICK: bool, const AHEAD: bool, const TURNING: bool, const IMAGE: bool>(
+    fn lanes<const KICK: bool, const AHEAD: bool, const TURNING: bool, const IMAGE: bool, const FREE: bool>(
         &self,
         c: &mut Chunk,
         s: &mut ChunkState,
@@ -1757,20 +1851,40 @@ impl Lanes {
             reference,
         } = *p;
         for lane in 0..CHUNK {
+            // A free chunk's state is the one it carried from the last
+            // pass, and its pair, plate and torque sums are +0 (see
+            // `free_chunk`).
+            let (position, mut v, mut w) = if FREE {
+                let [x, v, w] = &s.carried;
+                (lane_of(x, lane), lane_of(v, lane), lane_of(w, lane))
+            } else {
+                (
+                    lane_of(&s.position, lane),
+                    lane_of(&s.velocity, lane),
+                    lane_of(&s.omega, lane),
+                )
+            };
             let e_local = c.field[lane];
             let charge = charge_per_field[lane] * e_local;
-            let height = s.position[1][lane];
-            let mut force_y = s.force[1][lane] - charge * e_local;
+            let height = position[1];
+            let (sum_x, sum_y, sum_z) = if FREE {
+                (0.0, 0.0, 0.0)
+            } else {
+                (s.force[0][lane], s.force[1][lane], s.force[2][lane])
+            };
+            let mut force_y = sum_y - charge * e_local;
             if IMAGE {
                 force_y -= forces::image_force(charge, height.max(0.5 * radius[lane]));
             }
+            // (A free chunk's other two sums are the +0 of its first pass.)
             s.force[1][lane] = force_y;
-            let f = [s.force[0][lane], force_y, s.force[2][lane]];
-            let t = lane_of(&s.torque, lane);
-            let mut v = lane_of(&s.velocity, lane);
-            let mut w = lane_of(&s.omega, lane);
+            let f = [sum_x, force_y, sum_z];
+            let (t, rolling) = if FREE {
+                ([0.0; 3], 0.0)
+            } else {
+                (lane_of(&s.torque, lane), s.rolling[lane])
+            };
             let (inverse_mass, inverse_inertia) = (inverse_mass[lane], inverse_inertia[lane]);
-            let rolling = s.rolling[lane];
             // Kicks the lane's velocity, and its spin if it may turn.
             let kick_lane = |v: &mut [f64; 3], w: &mut [f64; 3]| {
                 if TURNING {
@@ -1793,18 +1907,21 @@ impl Lanes {
             c.kinetic[lane] = kinetic;
             c.finite[lane] = kinetic.is_finite() && height.is_finite();
             for d in 0..3 {
+                if FREE {
+                    s.position[d][lane] = position[d];
+                }
                 s.velocity[d][lane] = v[d];
                 s.omega[d][lane] = w[d];
             }
             if AHEAD {
                 kick_lane(&mut v, &mut w);
-                let position = [s.position[0][lane], height, s.position[2][lane]];
                 let x = drifted(position, v, self.dt, self.side_x, self.side_z);
                 c.moved_sq[lane] = displacement_sq(x, reference[lane], self.side_x, self.side_z);
+                let next = if FREE { &mut s.carried } else { &mut c.next };
                 for d in 0..3 {
-                    c.next_position[d][lane] = x[d];
-                    c.next_velocity[d][lane] = v[d];
-                    c.next_omega[d][lane] = w[d];
+                    next[0][d][lane] = x[d];
+                    next[1][d][lane] = v[d];
+                    next[2][d][lane] = w[d];
                 }
             }
         }

@@ -652,6 +652,11 @@ fn small_run(threads: usize, steps: u64, stepping: Stepping) -> Vec<[f64; 3]> {
         }
         assert_eq!(sim.steps, steps);
         assert!(sim.neighbours.builds > 1, "the run crossed list rebuilds");
+        // A run takes its free particles' steps apart from the others (see
+        // `team::free_chunk`); `step` never does, so comparing the two
+        // checks that path, if the cloud has free particles to take it.
+        let free = sim.neighbours.free.iter().filter(|&&f| f).count();
+        assert!(free > 400, "{free} of 800 particles free at the end");
         let p = &sim.particles;
         [p.position.clone(), p.velocity.clone(), p.omega.clone()].concat()
     })
