@@ -1323,6 +1323,13 @@ struct ChunkState {
     /// shared kinematics, which nobody else reads for it until the segment
     /// ends ([`publish_free`]).
     carried: [[[f64; CHUNK]; 3]; 3],
+    /// Whether the chunk is free in this segment (set by its first pass),
+    /// and, once a pass from its carried state has asked, whether it may
+    /// turn: nothing changes either until the segment ends (a free
+    /// particle's spin keeps its bits, or loses a zero's sign, and the
+    /// turning path gives a spin of zero the same bits as the still one).
+    free: bool,
+    free_turns: Option<bool>,
 }
 
 /// One chunk's scratch, lane by lane: what the per-particle part of the
@@ -1387,10 +1394,17 @@ fn particle_pass(
     for state in states.iter_mut() {
         let len = (range.end - start).min(CHUNK);
         // A free chunk in a run keeps its next state to itself.
-        let free = kick_after && drift_ahead && chunk_is_free(team, start, len);
+        if !carried {
+            state.free = kick_after && drift_ahead && chunk_is_free(team, start, len);
+            state.free_turns = None;
+        }
+        let free = state.free;
         let from_carried = free && carried;
         let turns = if from_carried {
-            free_chunk(team, len, &mut chunk, state)
+            free_chunk(team, len, &mut chunk, state);
+            let turns = state.free_turns.unwrap_or_else(|| free_turning(state, len));
+            state.free_turns = Some(turns);
+            turns
         } else {
             gather_and_plate(shared, law, &mut plate, own, start, len, &mut chunk, state);
             turning(state, len)
@@ -1401,29 +1415,43 @@ fn particle_pass(
         if free && !from_carried {
             state.carried = chunk.next;
         }
-        for lane in 0..len {
-            let i = start + lane;
-            let c = &chunk;
-            if kick_after && !drift_ahead {
-                kin.set(i, 1, lane_of(&state.velocity, lane));
-                kin.set(i, 2, lane_of(&state.omega, lane));
-            }
-            if stats.bad.is_none() && !c.finite[lane] {
-                stats.bad = Some(i);
-            }
-            group_kinetic += c.kinetic[lane];
-            stats.max_speed_sq = stats.max_speed_sq.max(c.speed_sq[lane]);
-            stats.deposited += usize::from(state.contacts[lane] > 0);
-            if c.wall_overlap_ratio[lane] > stats.wall_worst.0 {
-                stats.wall_worst = (c.wall_overlap_ratio[lane], i);
-            }
-            if kick_after && drift_ahead {
-                if !free {
-                    for (field, values) in c.next.iter().enumerate() {
-                        kin.set(i, field, lane_of(values, lane));
-                    }
+        if from_carried {
+            // The other loop's sums for a free chunk, in the same order:
+            // it has no contacts, no plate and no shared stores.
+            for lane in 0..len {
+                let c = &chunk;
+                if stats.bad.is_none() && !c.finite[lane] {
+                    stats.bad = Some(start + lane);
                 }
+                group_kinetic += c.kinetic[lane];
+                stats.max_speed_sq = stats.max_speed_sq.max(c.speed_sq[lane]);
                 stats.moved_sq = stats.moved_sq.max(c.moved_sq[lane]);
+            }
+        } else {
+            for lane in 0..len {
+                let i = start + lane;
+                let c = &chunk;
+                if kick_after && !drift_ahead {
+                    kin.set(i, 1, lane_of(&state.velocity, lane));
+                    kin.set(i, 2, lane_of(&state.omega, lane));
+                }
+                if stats.bad.is_none() && !c.finite[lane] {
+                    stats.bad = Some(i);
+                }
+                group_kinetic += c.kinetic[lane];
+                stats.max_speed_sq = stats.max_speed_sq.max(c.speed_sq[lane]);
+                stats.deposited += usize::from(state.contacts[lane] > 0);
+                if c.wall_overlap_ratio[lane] > stats.wall_worst.0 {
+                    stats.wall_worst = (c.wall_overlap_ratio[lane], i);
+                }
+                if kick_after && drift_ahead {
+                    if !free {
+                        for (field, values) in c.next.iter().enumerate() {
+                            kin.set(i, field, lane_of(values, lane));
+                        }
+                    }
+                    stats.moved_sq = stats.moved_sq.max(c.moved_sq[lane]);
+                }
             }
         }
         start += len;
@@ -1443,27 +1471,28 @@ fn chunk_is_free(team: &Team<'_>, start: usize, len: usize) -> bool {
     !team.list_stale && free.len() == team.radius.len() && free[start..start + len].iter().all(|&f| f)
 }
 
-/// A free chunk's inputs to the lanes beside its carried state, which
-/// [`gather_and_plate`] would give it bit for bit: the local field and no
-/// plate overlap; and whether it may turn ([`turning`] with no torque and
-/// no rolling resistance, the sums of no pairs). Its torques, rolling sums
-/// and contact counts stay the zeros the segment's first pass gave it.
-fn free_chunk(team: &Team<'_>, len: usize, c: &mut Chunk, s: &ChunkState) -> bool {
+/// Whether a free chunk may turn: [`turning`] with no torque and no
+/// rolling resistance (the sums of no pairs), on its carried spins.
+fn free_turning(s: &ChunkState, len: usize) -> bool {
     let mut any = 0u64;
     for lane in 0..len {
         for d in 0..3 {
             any |= s.carried[2][d][lane].to_bits();
         }
     }
-    let turns = any != 0;
+    any != 0
+}
+
+/// A free chunk's input to the lanes beside its carried state, which
+/// [`gather_and_plate`] would give it bit for bit: the local field. Its
+/// torques, rolling sums and contact counts stay the zeros the segment's
+/// first pass gave it, and it has no plate overlap.
+fn free_chunk(team: &Team<'_>, len: usize, c: &mut Chunk, s: &ChunkState) {
     let constants = team.constants;
-    for lane in 0..len {
-        c.wall_overlap_ratio[lane] = 0.0;
-    }
     if team.field.shape == FieldShape::Uniform {
         // What `local_field` gives for a uniform field, without its call.
         c.field = [team.field.field_v_per_m; CHUNK];
-        return turns;
+        return;
     }
     for lane in 0..len {
         c.field[lane] = local_field(
@@ -1474,7 +1503,6 @@ fn free_chunk(team: &Team<'_>, len: usize, c: &mut Chunk, s: &ChunkState) -> boo
             s.carried[0][2][lane],
         );
     }
-    turns
 }
 
 /// Writes the worker's free chunks' next state to the shared kinematics,
@@ -1484,11 +1512,11 @@ fn publish_free(shared: &Shared<'_>, own: &Own<'_>, states: &[ChunkState], carri
     if !carried {
         return;
     }
-    let (team, kin) = (&shared.team, shared.team.kinematics);
+    let kin = shared.team.kinematics;
     let range = own.range.clone();
     for (state, start) in states.iter().zip(range.clone().step_by(CHUNK)) {
         let len = (range.end - start).min(CHUNK);
-        if !chunk_is_free(team, start, len) {
+        if !state.free {
             continue;
         }
         for lane in 0..len {
