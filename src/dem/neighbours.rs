@@ -291,7 +291,7 @@ impl NeighbourList {
         for &b in &partners {
             partnered[b as usize] = true;
         }
-        let free: Vec<bool> = (0..n)
+        let free_by_cell_slot: Vec<bool> = (0..n)
             .map(|a| {
                 cell_offsets[a + 1] == cell_offsets[a]
                     && !partnered[a]
@@ -301,10 +301,10 @@ impl NeighbourList {
         let mut old_of: Vec<usize> = Vec::with_capacity(n);
         for part in 0..FREE_PARTS {
             let run = part * n / FREE_PARTS..(part + 1) * n / FREE_PARTS;
-            old_of.extend(run.clone().filter(|&a| !free[a]));
-            old_of.extend(run.filter(|&a| free[a]));
+            old_of.extend(run.clone().filter(|&a| !free_by_cell_slot[a]));
+            old_of.extend(run.filter(|&a| free_by_cell_slot[a]));
         }
-        let free: Vec<bool> = old_of.iter().map(|&a| free[a]).collect();
+        let free: Vec<bool> = old_of.iter().map(|&a| free_by_cell_slot[a]).collect();
         let mut new_of = vec![0u32; n];
         for (slot, &a) in old_of.iter().enumerate() {
             new_of[a] = slot as u32;

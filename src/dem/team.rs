@@ -1417,7 +1417,9 @@ fn particle_pass(
         }
         if from_carried {
             // The other loop's sums for a free chunk, in the same order:
-            // it has no contacts, no plate and no shared stores.
+            // it has no contacts, no plate and no shared stores. (One loop
+            // that skips those for a free chunk made free flight's particle
+            // pass 8 % slower: 0.192 s against 0.178 s, least of 6.)
             for lane in 0..len {
                 let c = &chunk;
                 if stats.bad.is_none() && !c.finite[lane] {
