@@ -5,8 +5,12 @@
 // thesis's tangential law 2.5/2.6), rolling resistance as dustcake's kick, the flat plate, periodic
 // x and z, the benchmark's constant drive. No I/O in the loop. Not part of the build. Measured here:
 // bed 161-164 ns and fall 35-36 ns a particle-step, against dustcake's 125 and 31 at adbd1c4 (1 thread).
+// Sixteenth session: the fourth argument `batched` runs the pairs' law eight touching pairs at a
+// time in straight loops, as dustcake's lanes.rs does; the bed then took 131-137 ns against the
+// scalar law's 166-175 ns and dustcake's 125-142 ns (1 thread, at f216dba, the same hour).
 //   rustc --edition 2021 -C opt-level=3 -C target-cpu=native -o /tmp/lean data/bench/lean-reference-dem.rs
-//   /tmp/lean target/dem-bench/bed_n3500.csv 5000 20    # file, steps, box side in diameters
+//   /tmp/lean target/dem-bench/bed_n3500.csv 5000 20           # file, steps, box side in diameters
+//   /tmp/lean target/dem-bench/bed_n3500.csv 5000 20 batched   # the law eight pairs at a time
 //   /tmp/lean target/dem-bench/init_n3500.csv 50000 20
 use std::time::Instant;
 
@@ -14,6 +18,11 @@ const DT: f64 = 8.635853e-8;
 const ACC: f64 = 31.875076;
 const MU: f64 = 0.4;
 const MU_R: f64 = 0.02;
+
+/// Up to eight touching pairs waiting for the batched law (one slot spare for the branch-free
+/// write of a pair that turns out not to touch).
+#[derive(Default)]
+struct Batch { len: usize, i: [u32; 9], j: [u32; 9], p: [u32; 9], d: [[f64; 9]; 3], dsq: [f64; 9], rs: [f64; 9] }
 
 struct Sys {
     n: usize,
@@ -205,6 +214,157 @@ impl Sys {
         (worst, touching)
     }
 
+    /// The same forces with the touching pairs gathered eight at a time and the law run
+    /// across them in straight loops (as dustcake's lanes.rs does), then added back.
+    fn forces_batched(&mut self) -> (f64, usize) {
+        let n = self.n;
+        for d in 0..3 { self.f[d].fill(0.0); self.t[d].fill(0.0); }
+        self.roll.fill(0.0);
+        let mut worst = 0.0f64;
+        let mut touching = 0usize;
+        let side = self.side;
+        let mut b = Batch::default();
+        for i in 0..n {
+            let (xi0, xi1, xi2, ri) = (self.x[0][i], self.x[1][i], self.x[2][i], self.r[i]);
+            let (a, e) = (self.off[i] as usize, self.off[i + 1] as usize);
+            for p in a..e {
+                let j = self.nb[p] as usize;
+                let d = [periodic(self.x[0][j] - xi0, side), self.x[1][j] - xi1, periodic(self.x[2][j] - xi2, side)];
+                let dsq = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                let rs = ri + self.r[j];
+                let t = dsq < rs * rs;
+                let h = self.hist[p];
+                self.hist[p] = if t { h } else { [0.0; 3] };
+                let l = b.len;
+                b.i[l] = i as u32; b.j[l] = j as u32; b.p[l] = p as u32;
+                b.d[0][l] = d[0]; b.d[1][l] = d[1]; b.d[2][l] = d[2];
+                b.dsq[l] = dsq; b.rs[l] = rs;
+                b.len += t as usize;
+                if b.len == 8 {
+                    touching += 8;
+                    worst = worst.max(self.drain(&mut b));
+                }
+            }
+        }
+        touching += b.len;
+        worst = worst.max(self.drain(&mut b));
+        // plate and field
+        for i in 0..n {
+            let r = self.r[i];
+            let gap = self.x[1][i] - r;
+            if gap < 0.0 {
+                let overlap = -gap;
+                let nrm = [0.0, -1.0, 0.0];
+                let dv = [self.v[0][i], self.v[1][i], self.v[2][i]];
+                let s = [r * self.w[0][i], r * self.w[1][i], r * self.w[2][i]];
+                let (fnm, tan, xi) = self.law(nrm, dv, s, overlap, self.wall_hist[i], self.kw, self.dampw, self.rw, self.mw);
+                self.wall_hist[i] = xi;
+                self.f[1][i] += fnm;
+                for c in 0..3 { self.f[c][i] += tan[c]; }
+                let tw = [nrm[1] * tan[2] - nrm[2] * tan[1], nrm[2] * tan[0] - nrm[0] * tan[2], nrm[0] * tan[1] - nrm[1] * tan[0]];
+                for c in 0..3 { self.t[c][i] += r * tw[c]; }
+                self.roll[i] += MU_R * r * fnm.abs();
+                worst = worst.max(overlap / r);
+            } else {
+                self.wall_hist[i] = [0.0; 3];
+            }
+            self.f[1][i] -= ACC * self.m[i];
+        }
+        (worst, touching)
+    }
+
+    #[inline(never)]
+    fn drain(&mut self, b: &mut Batch) -> f64 {
+        let m = b.len;
+        if m == 0 { return 0.0; }
+        const L: usize = 8;
+        let mut nrm = [[0.0f64; L]; 3];
+        let mut dv = [[0.0f64; L]; 3];
+        let mut s = [[0.0f64; L]; 3];
+        let mut h = [[0.0f64; L]; 3];
+        let mut overlap = [0.0f64; L];
+        let mut ratio = [0.0f64; L];
+        for l in 0..m {
+            let (i, j, p) = (b.i[l] as usize, b.j[l] as usize, b.p[l] as usize);
+            let (ri, rj) = (self.r[i], self.r[j]);
+            let hp = self.hist[p];
+            for c in 0..3 {
+                dv[c][l] = self.v[c][i] - self.v[c][j];
+                s[c][l] = ri * self.w[c][i] + rj * self.w[c][j];
+                h[c][l] = hp[c];
+            }
+            ratio[l] = 1.0 / ri.min(rj);
+        }
+        for l in 0..L {
+            let dist = b.dsq[l].sqrt();
+            let inv = 1.0 / dist;
+            overlap[l] = b.rs[l] - dist;
+            for c in 0..3 { nrm[c][l] = b.d[c][l] * inv; }
+        }
+        if m < L { for l in m..L { overlap[l] = 1e-12; for c in 0..3 { nrm[c][l] = if c == 0 {1.0} else {0.0}; dv[c][l]=0.0; s[c][l]=0.0; h[c][l]=0.0; } } }
+        let mut fnm = [0.0f64; L];
+        let mut tan = [[0.0f64; L]; 3];
+        let mut xi = [[0.0f64; L]; 3];
+        let (k, damp, rstar, mstar) = (self.k, self.damp, self.rstar, self.mstar);
+        let (gstar, alpha, tan_ratio) = (self.gstar, self.alpha, self.tan_ratio);
+        for l in 0..L {
+            let n = [nrm[0][l], nrm[1][l], nrm[2][l]];
+            let sl = [s[0][l], s[1][l], s[2][l]];
+            let hl = [h[0][l], h[1][l], h[2][l]];
+            let ov = overlap[l];
+            let turn = [sl[1] * n[2] - sl[2] * n[1], sl[2] * n[0] - sl[0] * n[2], sl[0] * n[1] - sl[1] * n[0]];
+            let rel = [dv[0][l] + turn[0], dv[1][l] + turn[1], dv[2][l] + turn[2]];
+            let root = ov.sqrt();
+            let closing = rel[0] * n[0] + rel[1] * n[1] + rel[2] * n[2];
+            let f = k * ov * root + damp * root.sqrt() * closing;
+            let slip = [rel[0] - closing * n[0], rel[1] - closing * n[1], rel[2] - closing * n[2]];
+            let old_len = (hl[0] * hl[0] + hl[1] * hl[1] + hl[2] * hl[2]).sqrt();
+            let along = hl[0] * n[0] + hl[1] * n[1] + hl[2] * n[2];
+            let p = [hl[0] - along * n[0], hl[1] - along * n[1], hl[2] - along * n[2]];
+            let plen = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+            let sc = if plen > 0.0 { old_len / plen } else { 1.0 };
+            let mut x = [(p[0] * sc) + slip[0] * DT, (p[1] * sc) + slip[1] * DT, (p[2] * sc) + slip[2] * DT];
+            let xi_max = MU * tan_ratio * ov;
+            let len = (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt();
+            let cap = if len > xi_max { xi_max / len } else { 1.0 };
+            x = [x[0] * cap, x[1] * cap, x[2] * cap];
+            let length = len.min(xi_max).max(f64::MIN_POSITIVE);
+            let limit = MU * f.abs();
+            let rem = 1.0 - length / xi_max;
+            let mag = limit * (1.0 - rem * rem.sqrt());
+            let factor = -mag / length;
+            let ks = 8.0 * gstar * (rstar * ov).sqrt();
+            let dash = alpha * (2.0 / 3.0 * ks * mstar).sqrt();
+            let t = [x[0] * factor - dash * slip[0], x[1] * factor - dash * slip[1], x[2] * factor - dash * slip[2]];
+            let tot = (t[0] * t[0] + t[1] * t[1] + t[2] * t[2]).sqrt();
+            let c2 = if tot > limit && tot > 0.0 { limit / tot } else { 1.0 };
+            fnm[l] = f;
+            for c in 0..3 { tan[c][l] = t[c] * c2; xi[c][l] = x[c]; }
+        }
+        let mut worst = 0.0f64;
+        for l in 0..m {
+            let (i, j, p) = (b.i[l] as usize, b.j[l] as usize, b.p[l] as usize);
+            let (ri, rj) = (self.r[i], self.r[j]);
+            self.hist[p] = [xi[0][l], xi[1][l], xi[2][l]];
+            worst = worst.max(overlap[l] * ratio[l]);
+            let n = [nrm[0][l], nrm[1][l], nrm[2][l]];
+            let t = [tan[0][l], tan[1][l], tan[2][l]];
+            let fi = [-n[0] * fnm[l] + t[0], -n[1] * fnm[l] + t[1], -n[2] * fnm[l] + t[2]];
+            let tw = [n[1] * t[2] - n[2] * t[1], n[2] * t[0] - n[0] * t[2], n[0] * t[1] - n[1] * t[0]];
+            for c in 0..3 {
+                self.f[c][i] += fi[c];
+                self.f[c][j] -= fi[c];
+                self.t[c][i] += ri * tw[c];
+                self.t[c][j] += rj * tw[c];
+            }
+            let rl = MU_R * fnm[l].abs();
+            self.roll[i] += ri * rl;
+            self.roll[j] += rj * rl;
+        }
+        b.len = 0;
+        worst
+    }
+
     fn kick(&mut self) -> (f64, f64) {
         let half = 0.5 * DT;
         let mut ke = 0.0; let mut vmax = 0.0f64;
@@ -253,6 +413,11 @@ fn main() {
     let path = &args[1];
     let steps: usize = args[2].parse().unwrap();
     let side_d: f64 = args[3].parse().unwrap();
+    let batched = match args.get(4).map(String::as_str) {
+        None | Some("scalar") => false,
+        Some("batched") => true,
+        Some(other) => panic!("the fourth argument is scalar or batched, not {other}"),
+    };
     let text = std::fs::read_to_string(path).unwrap();
     let mut pos = Vec::new(); let mut rad = Vec::new();
     for line in text.lines().skip(1) {
@@ -294,7 +459,7 @@ fn main() {
         s.kick();
         let moved = s.drift();
         if moved > 0.25 * s.skin * s.skin { s.build(); }
-        let (w, t) = s.forces();
+        let (w, t) = if batched { s.forces_batched() } else { s.forces() };
         worst = w; touching = t;
         let (k2, v2) = s.kick();
         ke = k2; vmax = v2;
