@@ -189,8 +189,14 @@ impl Sys {
                 self.roll[j] += rj * rl;
             }
         }
-        // plate and field
-        for i in 0..n {
+        worst = worst.max(self.plate_and_field());
+        (worst, touching)
+    }
+
+    /// The plate's contacts and the drive, for both force loops; the largest plate overlap ratio.
+    fn plate_and_field(&mut self) -> f64 {
+        let mut worst = 0.0f64;
+        for i in 0..self.n {
             let r = self.r[i];
             let gap = self.x[1][i] - r;
             if gap < 0.0 {
@@ -211,7 +217,7 @@ impl Sys {
             }
             self.f[1][i] -= ACC * self.m[i];
         }
-        (worst, touching)
+        worst
     }
 
     /// The same forces with the touching pairs gathered eight at a time and the law run
@@ -248,28 +254,7 @@ impl Sys {
         }
         touching += b.len;
         worst = worst.max(self.drain(&mut b));
-        // plate and field
-        for i in 0..n {
-            let r = self.r[i];
-            let gap = self.x[1][i] - r;
-            if gap < 0.0 {
-                let overlap = -gap;
-                let nrm = [0.0, -1.0, 0.0];
-                let dv = [self.v[0][i], self.v[1][i], self.v[2][i]];
-                let s = [r * self.w[0][i], r * self.w[1][i], r * self.w[2][i]];
-                let (fnm, tan, xi) = self.law(nrm, dv, s, overlap, self.wall_hist[i], self.kw, self.dampw, self.rw, self.mw);
-                self.wall_hist[i] = xi;
-                self.f[1][i] += fnm;
-                for c in 0..3 { self.f[c][i] += tan[c]; }
-                let tw = [nrm[1] * tan[2] - nrm[2] * tan[1], nrm[2] * tan[0] - nrm[0] * tan[2], nrm[0] * tan[1] - nrm[1] * tan[0]];
-                for c in 0..3 { self.t[c][i] += r * tw[c]; }
-                self.roll[i] += MU_R * r * fnm.abs();
-                worst = worst.max(overlap / r);
-            } else {
-                self.wall_hist[i] = [0.0; 3];
-            }
-            self.f[1][i] -= ACC * self.m[i];
-        }
+        worst = worst.max(self.plate_and_field());
         (worst, touching)
     }
 
@@ -305,41 +290,14 @@ impl Sys {
         let mut fnm = [0.0f64; L];
         let mut tan = [[0.0f64; L]; 3];
         let mut xi = [[0.0f64; L]; 3];
-        let (k, damp, rstar, mstar) = (self.k, self.damp, self.rstar, self.mstar);
-        let (gstar, alpha, tan_ratio) = (self.gstar, self.alpha, self.tan_ratio);
         for l in 0..L {
             let n = [nrm[0][l], nrm[1][l], nrm[2][l]];
+            let dvl = [dv[0][l], dv[1][l], dv[2][l]];
             let sl = [s[0][l], s[1][l], s[2][l]];
             let hl = [h[0][l], h[1][l], h[2][l]];
-            let ov = overlap[l];
-            let turn = [sl[1] * n[2] - sl[2] * n[1], sl[2] * n[0] - sl[0] * n[2], sl[0] * n[1] - sl[1] * n[0]];
-            let rel = [dv[0][l] + turn[0], dv[1][l] + turn[1], dv[2][l] + turn[2]];
-            let root = ov.sqrt();
-            let closing = rel[0] * n[0] + rel[1] * n[1] + rel[2] * n[2];
-            let f = k * ov * root + damp * root.sqrt() * closing;
-            let slip = [rel[0] - closing * n[0], rel[1] - closing * n[1], rel[2] - closing * n[2]];
-            let old_len = (hl[0] * hl[0] + hl[1] * hl[1] + hl[2] * hl[2]).sqrt();
-            let along = hl[0] * n[0] + hl[1] * n[1] + hl[2] * n[2];
-            let p = [hl[0] - along * n[0], hl[1] - along * n[1], hl[2] - along * n[2]];
-            let plen = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
-            let sc = if plen > 0.0 { old_len / plen } else { 1.0 };
-            let mut x = [(p[0] * sc) + slip[0] * DT, (p[1] * sc) + slip[1] * DT, (p[2] * sc) + slip[2] * DT];
-            let xi_max = MU * tan_ratio * ov;
-            let len = (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt();
-            let cap = if len > xi_max { xi_max / len } else { 1.0 };
-            x = [x[0] * cap, x[1] * cap, x[2] * cap];
-            let length = len.min(xi_max).max(f64::MIN_POSITIVE);
-            let limit = MU * f.abs();
-            let rem = 1.0 - length / xi_max;
-            let mag = limit * (1.0 - rem * rem.sqrt());
-            let factor = -mag / length;
-            let ks = 8.0 * gstar * (rstar * ov).sqrt();
-            let dash = alpha * (2.0 / 3.0 * ks * mstar).sqrt();
-            let t = [x[0] * factor - dash * slip[0], x[1] * factor - dash * slip[1], x[2] * factor - dash * slip[2]];
-            let tot = (t[0] * t[0] + t[1] * t[1] + t[2] * t[2]).sqrt();
-            let c2 = if tot > limit && tot > 0.0 { limit / tot } else { 1.0 };
+            let (f, t, x) = self.law(n, dvl, sl, overlap[l], hl, self.k, self.damp, self.rstar, self.mstar);
             fnm[l] = f;
-            for c in 0..3 { tan[c][l] = t[c] * c2; xi[c][l] = x[c]; }
+            for c in 0..3 { tan[c][l] = t[c]; xi[c][l] = x[c]; }
         }
         let mut worst = 0.0f64;
         for l in 0..m {
