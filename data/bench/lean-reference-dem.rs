@@ -149,10 +149,31 @@ impl Sys {
         (fnm, t, xi)
     }
 
-    fn forces(&mut self) -> (f64, usize) {
-        let n = self.n;
+    fn clear_forces(&mut self) {
         for d in 0..3 { self.f[d].fill(0.0); self.t[d].fill(0.0); }
         self.roll.fill(0.0);
+    }
+
+    /// A touching pair's force, torques and rolling load, added to both spheres.
+    #[inline(always)]
+    fn add_pair(&mut self, i: usize, j: usize, nrm: [f64; 3], fnm: f64, tan: [f64; 3]) {
+        let (ri, rj) = (self.r[i], self.r[j]);
+        let fi = [-nrm[0] * fnm + tan[0], -nrm[1] * fnm + tan[1], -nrm[2] * fnm + tan[2]];
+        let tw = [nrm[1] * tan[2] - nrm[2] * tan[1], nrm[2] * tan[0] - nrm[0] * tan[2], nrm[0] * tan[1] - nrm[1] * tan[0]];
+        for c in 0..3 {
+            self.f[c][i] += fi[c];
+            self.f[c][j] -= fi[c];
+            self.t[c][i] += ri * tw[c];
+            self.t[c][j] += rj * tw[c];
+        }
+        let rl = MU_R * fnm.abs();
+        self.roll[i] += ri * rl;
+        self.roll[j] += rj * rl;
+    }
+
+    fn forces(&mut self) -> (f64, usize) {
+        let n = self.n;
+        self.clear_forces();
         let mut worst = 0.0f64;
         let mut touching = 0usize;
         let side = self.side;
@@ -176,17 +197,7 @@ impl Sys {
                 let (fnm, tan, xi) = self.law(nrm, dv, s, overlap, self.hist[p], self.k, self.damp, self.rstar, self.mstar);
                 self.hist[p] = xi;
                 worst = worst.max(overlap / ri.min(rj));
-                let fi = [-nrm[0] * fnm + tan[0], -nrm[1] * fnm + tan[1], -nrm[2] * fnm + tan[2]];
-                let tw = [nrm[1] * tan[2] - nrm[2] * tan[1], nrm[2] * tan[0] - nrm[0] * tan[2], nrm[0] * tan[1] - nrm[1] * tan[0]];
-                for c in 0..3 {
-                    self.f[c][i] += fi[c];
-                    self.f[c][j] -= fi[c];
-                    self.t[c][i] += ri * tw[c];
-                    self.t[c][j] += rj * tw[c];
-                }
-                let rl = MU_R * fnm.abs();
-                self.roll[i] += ri * rl;
-                self.roll[j] += rj * rl;
+                self.add_pair(i, j, nrm, fnm, tan);
             }
         }
         worst = worst.max(self.plate_and_field());
@@ -224,8 +235,7 @@ impl Sys {
     /// across them in straight loops (as dustcake's lanes.rs does), then added back.
     fn forces_batched(&mut self) -> (f64, usize) {
         let n = self.n;
-        for d in 0..3 { self.f[d].fill(0.0); self.t[d].fill(0.0); }
-        self.roll.fill(0.0);
+        self.clear_forces();
         let mut worst = 0.0f64;
         let mut touching = 0usize;
         let side = self.side;
@@ -302,22 +312,9 @@ impl Sys {
         let mut worst = 0.0f64;
         for l in 0..m {
             let (i, j, p) = (b.i[l] as usize, b.j[l] as usize, b.p[l] as usize);
-            let (ri, rj) = (self.r[i], self.r[j]);
             self.hist[p] = [xi[0][l], xi[1][l], xi[2][l]];
             worst = worst.max(overlap[l] * ratio[l]);
-            let n = [nrm[0][l], nrm[1][l], nrm[2][l]];
-            let t = [tan[0][l], tan[1][l], tan[2][l]];
-            let fi = [-n[0] * fnm[l] + t[0], -n[1] * fnm[l] + t[1], -n[2] * fnm[l] + t[2]];
-            let tw = [n[1] * t[2] - n[2] * t[1], n[2] * t[0] - n[0] * t[2], n[0] * t[1] - n[1] * t[0]];
-            for c in 0..3 {
-                self.f[c][i] += fi[c];
-                self.f[c][j] -= fi[c];
-                self.t[c][i] += ri * tw[c];
-                self.t[c][j] += rj * tw[c];
-            }
-            let rl = MU_R * fnm[l].abs();
-            self.roll[i] += ri * rl;
-            self.roll[j] += rj * rl;
+            self.add_pair(i, j, [nrm[0][l], nrm[1][l], nrm[2][l]], fnm[l], [tan[0][l], tan[1][l], tan[2][l]]);
         }
         b.len = 0;
         worst
