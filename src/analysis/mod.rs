@@ -1,12 +1,15 @@
 //! Structure of a packing (thesis Chapters 3-5, physics.md section 4):
 //! packing fraction of the core, coordination, contact diameters, depth
-//! profiles and local maps over the plate. Pure: a [`Packing`] in, numbers out.
+//! profiles, local maps over the plate and local probe spheres ([`probes`]).
+//! Pure: a [`Packing`] in, numbers out.
 //!
 //! The core leaves out the layer at the plate and the uneven top surface:
 //! it is the slab from `plate_layer` (default 2 median diameters) above the
 //! plate to `top_layer` (default 2 median diameters) below the packing's top,
 //! the top being the highest particle surface. Volumes are exact sphere-slab
 //! intersections, so the packing fraction of the slab is exact.
+
+pub mod probes;
 
 use crate::dem::neighbours::periodic;
 use crate::units::{LENGTH_DISPLAY, Pretty};

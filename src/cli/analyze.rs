@@ -65,6 +65,11 @@ pub struct AnalyzeArgs {
     /// Columns per side of the local maps (a run under a non-uniform field).
     #[arg(long, default_value_t = 5)]
     pub cells: usize,
+    /// Radius of the local probe spheres (a run under a non-uniform field),
+    /// e.g. 20um; default two median diameters (Section 4.3.4's 20 um for
+    /// its 10 um particles).
+    #[arg(long, value_name = "LENGTH")]
+    pub probe_radius: Option<String>,
     /// Output format.
     #[arg(long, value_enum, default_value_t = AnalyzeFormat::Table)]
     pub format: AnalyzeFormat,
@@ -86,17 +91,73 @@ pub struct LocalAnalysis {
     pub field_packing_correlation: f64,
     /// Pearson correlation of field and height.
     pub field_height_correlation: f64,
+    /// Probe spheres through the deposit (Section 4.3.4).
+    pub spheres: SphereAnalysis,
 }
 
-fn local_analysis(packing: &Packing, scene: &crate::dem::DemScene, cells: usize) -> LocalAnalysis {
+/// Probe spheres against the run's field: each probe's field and packing
+/// fraction, their correlation, and the packing fraction by field with Eq.
+/// 6.8 (thesis coefficients) at each bin's mean field, as in Fig. 4.10.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct SphereAnalysis {
+    /// Probe radius [m].
+    pub radius_m: f64,
+    /// Least clearance of a probe from the plate and the surface [m].
+    pub margin_m: f64,
+    /// Probe centres [m].
+    pub centres_m: Vec<[f64; 3]>,
+    /// Field at each probe's (x, z) [V/m].
+    pub field_v_per_m: Vec<f64>,
+    /// Packing fraction in each probe.
+    pub packing_fraction: Vec<f64>,
+    /// Pearson correlation of field and packing fraction over the probes.
+    pub field_packing_correlation: f64,
+    /// Packing fraction in equal bins of the field.
+    pub by_field: Vec<FieldBin>,
+}
+
+/// One bin of [`SphereAnalysis::by_field`].
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct FieldBin {
+    /// Field range [V/m].
+    pub field_v_per_m: [f64; 2],
+    /// Probes in the bin.
+    pub probes: usize,
+    /// Mean field of its probes [V/m].
+    pub mean_field_v_per_m: f64,
+    /// Mean and standard deviation of their packing fractions.
+    pub packing_fraction: [f64; 2],
+    /// Eq. 6.8 at the mean field and the median diameter, or why it gives none.
+    pub eq_6_8: Result<f64, String>,
+}
+
+/// Field bins of the probe table.
+const FIELD_BINS: usize = 5;
+
+fn local_analysis(packing: &Packing, scene: &crate::dem::DemScene, cells: usize, probe_radius_m: f64) -> LocalAnalysis {
     let d = packing.median_diameter();
     let maps = packing.local_maps(cells, &Options::for_diameter(d));
+    let field_at = |x: f64, z: f64| crate::dem::local_field(&scene.field, packing.box_x_m, packing.box_z_m, x, z);
     let field: Vec<f64> = (0..cells * cells)
         .map(|c| {
             let (ix, iz) = (c % cells, c / cells);
             let x = (ix as f64 + 0.5) / cells as f64 * packing.box_x_m;
             let z = (iz as f64 + 0.5) / cells as f64 * packing.box_z_m;
-            crate::dem::local_field(&scene.field, packing.box_x_m, packing.box_z_m, x, z)
+            field_at(x, z)
+        })
+        .collect();
+    // One median diameter of clearance from the plate and the surface.
+    let spheres = packing.local_spheres(probe_radius_m, d);
+    let probe_field: Vec<f64> = spheres.centres_m.iter().map(|c| field_at(c[0], c[2])).collect();
+    let coefficients = crate::model::Coefficients::thesis();
+    let by_field = crate::analysis::probes::binned(&probe_field, &spheres.packing_fraction, FIELD_BINS)
+        .into_iter()
+        .map(|bin| FieldBin {
+            field_v_per_m: [bin.low, bin.high],
+            probes: bin.count,
+            mean_field_v_per_m: bin.mean_x,
+            packing_fraction: [bin.mean_y, bin.sd_y],
+            eq_6_8: crate::model::packing_fraction(d, bin.mean_x, &coefficients).map_err(|e| e.to_string()),
         })
         .collect();
     LocalAnalysis {
@@ -106,6 +167,15 @@ fn local_analysis(packing: &Packing, scene: &crate::dem::DemScene, cells: usize)
         field_v_per_m: field,
         height_m: maps.height_m,
         packing_fraction: maps.packing_fraction,
+        spheres: SphereAnalysis {
+            radius_m: spheres.radius_m,
+            margin_m: spheres.margin_m,
+            field_packing_correlation: crate::analysis::correlation(&probe_field, &spheres.packing_fraction),
+            centres_m: spheres.centres_m,
+            field_v_per_m: probe_field,
+            packing_fraction: spheres.packing_fraction,
+            by_field,
+        },
     }
 }
 
@@ -239,10 +309,14 @@ pub fn run(args: &AnalyzeArgs, out: &mut impl Write) -> anyhow::Result<Outcome> 
     } else {
         diameters.iter().sum::<f64>() / diameters.len() as f64
     };
+    let probe_radius_m = match &args.probe_radius {
+        Some(text) => units::parse_positive(text, units::LENGTH).context("--probe-radius")?,
+        None => 2.0 * d,
+    };
     let local = scene
         .as_ref()
         .filter(|s| s.field.shape != crate::dem::FieldShape::Uniform)
-        .map(|s| local_analysis(&packing, s, args.cells));
+        .map(|s| local_analysis(&packing, s, args.cells, probe_radius_m));
     let (rdf_r, rdf_g) = packing.radial_distribution(&Options::for_diameter(d), 4.0 * d, 80);
     let histogram = histogram(&diameters, 20);
     // Eq. 4.7 needs the run's material and field: run folders only.
@@ -342,6 +416,41 @@ pub fn run(args: &AnalyzeArgs, out: &mut impl Write) -> anyhow::Result<Outcome> 
                         "  column {c:>2}: E = {:.3e} V/m, height {}, packing fraction {rho:.4}",
                         e,
                         Pretty(*h, LENGTH_DISPLAY)
+                    )?;
+                }
+                let spheres = &local.spheres;
+                if spheres.packing_fraction.is_empty() {
+                    writeln!(
+                        out,
+                        "local spheres        no probe of radius {} fits inside the deposit {} clear of the plate and the surface; try a smaller --probe-radius",
+                        Pretty(spheres.radius_m, LENGTH_DISPLAY),
+                        Pretty(spheres.margin_m, LENGTH_DISPLAY)
+                    )?;
+                } else {
+                    writeln!(
+                        out,
+                        "local spheres        {} probes of radius {} ({:.2} d, Section 4.3.4), each {} clear of the plate and the surface: correlation of local field with packing fraction {:.3}",
+                        spheres.packing_fraction.len(),
+                        Pretty(spheres.radius_m, LENGTH_DISPLAY),
+                        spheres.radius_m / d,
+                        Pretty(spheres.margin_m, LENGTH_DISPLAY),
+                        spheres.field_packing_correlation
+                    )?;
+                }
+                for bin in &spheres.by_field {
+                    let model = match &bin.eq_6_8 {
+                        Ok(value) => format!("Eq. 6.8 at the mean field {value:.4}"),
+                        Err(e) => format!("Eq. 6.8 gives no value ({e})"),
+                    };
+                    writeln!(
+                        out,
+                        "  E {:.3e} to {:.3e} V/m (mean {:.3e}): {:>5} probes, packing fraction {:.4} +- {:.4}; {model}",
+                        bin.field_v_per_m[0],
+                        bin.field_v_per_m[1],
+                        bin.mean_field_v_per_m,
+                        bin.probes,
+                        bin.packing_fraction[0],
+                        bin.packing_fraction[1]
                     )?;
                 }
             }

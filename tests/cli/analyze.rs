@@ -92,6 +92,69 @@ fn a_run_folder_is_analysed_with_its_box_and_modulus() {
     assert!(out.contains("corrected to the real modulus"), "{out}");
 }
 
+/// A run under an elliptical field (Table 4.2, k = 0.4, aspect 2) whose
+/// packing is a uniform simple cubic lattice, 12 layers over 15 x 15 sites:
+/// the probe spheres of Section 4.3.4 read the lattice's structure in every
+/// field bin, 0.49-0.56 for a 2 d probe wherever it stands (0.50 on a site,
+/// 0.55 at a cell corner; pi/6 on average, see analysis::probes), and Eq.
+/// 6.8 is printed beside each bin.
+#[test]
+fn a_run_under_a_non_uniform_field_gets_probe_spheres_by_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = 1e-5;
+    let mut positions = Vec::new();
+    for line in lattice_csv(12, 15, d).lines().skip(1) {
+        let v: Vec<f64> = line.split(',').take(3).map(|f| f.parse().unwrap()).collect();
+        positions.push([v[0], v[1], v[2]]);
+    }
+    let packing = dustcake::analysis::Packing {
+        radii: vec![0.5 * d; positions.len()],
+        positions,
+        box_x_m: 15.0 * d,
+        box_z_m: 15.0 * d,
+    };
+    let scene = dustcake::dem::DemScene {
+        sizes: dustcake::dem::SizeDistribution::Monodisperse { diameter_m: d },
+        field: dustcake::dem::FieldSpec {
+            shape: dustcake::dem::FieldShape::Elliptical,
+            field_v_per_m: 1e6,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let mut manifest =
+        dustcake::store::Manifest::imported("run", dustcake::store::Source::Liggghts, 1e6, &packing, Some(1e7));
+    manifest.scene = Some(scene);
+    let files = dustcake::store::RunFiles::particles_only(&packing);
+    dustcake::store::write_run(dir.path(), &manifest, &files, false).unwrap();
+    let out = dustcake_in(Some(dir.path()), &["analyze", "run"]).ok();
+    assert!(
+        out.contains("local spheres") && out.contains("probes of radius 20 µm (2.00 d"),
+        "{out}"
+    );
+    assert!(out.contains("Eq. 6.8 at the mean field"), "{out}");
+    let json: Value = serde_json::from_str(
+        &dustcake_in(
+            Some(dir.path()),
+            &["analyze", "run", "--format", "json", "--probe-radius", "15um"],
+        )
+        .ok(),
+    )
+    .unwrap();
+    let spheres = &json["local"]["spheres"];
+    assert!((spheres["radius_m"].as_f64().unwrap() - 1.5e-5).abs() < 1e-18);
+    let bins = spheres["by_field"].as_array().unwrap();
+    assert!(bins.len() >= 3, "{spheres}");
+    let json: Value =
+        serde_json::from_str(&dustcake_in(Some(dir.path()), &["analyze", "run", "--format", "json"]).ok()).unwrap();
+    for bin in json["local"]["spheres"]["by_field"].as_array().unwrap() {
+        let phi = bin["packing_fraction"][0].as_f64().unwrap();
+        assert!((0.49..0.56).contains(&phi), "{bin}");
+        assert!(bin["eq_6_8"]["Ok"].as_f64().is_some(), "{bin}");
+    }
+    dustcake_in(Some(dir.path()), &["analyze", "run", "--probe-radius=-3um"]).bad_input("--probe-radius");
+}
+
 #[test]
 fn bad_particle_files_are_refused_with_the_line() {
     let dir = tempfile::tempdir().unwrap();
