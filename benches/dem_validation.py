@@ -13,7 +13,10 @@ target/validation-runs, so an interrupted validation resumes.
    defaults (N = 3500, box 15 d, Ha = 6.5e-20 J): packing fraction against
    Eq. 6.8 and coordination against Eq. 6.9 (thesis coefficients).
 3. Non-uniform: an elliptical field (k = 0.4, aspect 2, peak 1e6 V/m, floor
-   5 %): the correlation of local field with local packing fraction and height.
+   5 %), in the default scene and in a 30 d box of 14000 particles (about 4
+   min): the correlation of local field with local packing fraction and
+   height over columns of the plate, and the packing fraction of Section
+   4.3.4's probe spheres by local field against Eq. 6.8.
 """
 import json
 import math
@@ -141,22 +144,74 @@ def main():
                 )
         lines.append("")
     if only in (None, "elliptical"):
-        lines += ["## Non-uniform (elliptical) field", ""]
-        folder = run(
-            "elliptical-d10um-E1e6",
-            "--diameter", "10um", "--field", "1e6V/m", "--field-shape", "elliptical",
-            "--arrangement", "0.4", "--aspect", "2",
-        )
-        r = record(folder)
-        mine = analyze(folder, "--cells", "5")
-        local = mine["local"]
         lines += [
-            f"Status {r['status']} after {r['steps']} steps. Over 5 x 5 columns of the plate, the correlation of the "
-            f"local field with the local packing fraction is {local['field_packing_correlation']:.3f} and with the "
-            f"local height {local['field_height_correlation']:.3f} (Chapter 4: dense and thin where the field is "
-            "strong, so positive and negative).",
+            "## Non-uniform (elliptical) field",
+            "",
+            "Table 4.2's ellipse (k = 0.4, aspect 2, 1e6 V/m at the centres, floor 5 %), d = 10 um. Two local measures:",
+            "columns of the plate (5 x 5; a column's core runs from 2 d above the plate to 2 d below its highest particle,",
+            "so a column that straddles a slope counts the void above the low side), and Section 4.3.4's probe spheres of",
+            "radius 20 um (2 d), kept 1 d clear of the plate and of the lowest surface near them, binned by the local field",
+            "against Eq. 6.8 at each bin's mean field (thesis coefficients; the thesis's Fig. 4.10 draws the same line).",
             "",
         ]
+        scenes = [
+            ("elliptical-d10um-E1e6", "the default scene: N = 3500, box 15 d", []),
+            ("elliptical-d10um-E1e6-n14000-box30", "N = 14000, box 30 d", ["--particles", "14000", "--box-side", "30"]),
+        ]
+        uniform = os.path.join(ROOT, "data", "runs", "calibration-d10um-E5e4-s1")
+        if os.path.isdir(uniform):
+            lines += [
+                f"For comparison, the stored uniform-field run at (10 um, 5e4 V/m), `data/runs/calibration-d10um-E5e4-s1`, "
+                f"has a core packing fraction of {analyze(uniform)['packing_fraction']:.4f} (Eq. 6.8 there: "
+                f"{predict('10um', '5e4V/m')['packing_fraction']:.4f}).",
+                "",
+            ]
+        for name, label, extra in scenes:
+            folder = run(
+                name,
+                "--diameter", "10um", "--field", "1e6V/m", "--field-shape", "elliptical",
+                "--arrangement", "0.4", "--aspect", "2", *extra,
+            )
+            r = record(folder)
+            mine = analyze(folder, "--cells", "5")
+            local = mine["local"]
+            spheres = local["spheres"]
+            lines += [
+                f"### {label}",
+                "",
+                f"Status {r['status']} after {r['steps']} steps ({float(r['wall_time_s']):.0f} s on 2 threads).",
+                "",
+                f"- Columns: the correlation of the local field with the local packing fraction is "
+                f"{local['field_packing_correlation']:.3f}, and with the local height {local['field_height_correlation']:.3f} "
+                "(Chapter 4: dense and thin where the field is strong, so positive and negative).",
+                f"- Probe spheres: {len(spheres['packing_fraction'])} probes; the correlation of the local field with "
+                f"their packing fraction is {spheres['field_packing_correlation']:.3f}.",
+                "",
+                "| field [V/m] | probes | mean field [V/m] | packing fraction | Eq. 6.8 at the mean field | error |",
+                "|---|---|---|---|---|---|",
+            ]
+            for b in spheres["by_field"]:
+                phi, sd = b["packing_fraction"]
+                model = b["eq_6_8"].get("Ok")
+                shown = f"{model:.4f} | {100 * (phi / model - 1):+.1f} %" if model is not None else f"none ({b['eq_6_8'].get('Err')}) | -"
+                lines.append(
+                    f"| {b['field_v_per_m'][0]:.3g} to {b['field_v_per_m'][1]:.3g} | {b['probes']} | {b['mean_field_v_per_m']:.3g} | "
+                    f"{phi:.4f} +- {sd:.4f} | {shown} |"
+                )
+            lines.append("")
+            # The weakest bin by height: where in the deposit its probes stand.
+            weakest = spheres["by_field"][0]
+            low, high = weakest["field_v_per_m"]
+            levels = {}
+            for c, f, phi in zip(spheres["centres_m"], spheres["field_v_per_m"], spheres["packing_fraction"]):
+                if low <= f <= high:
+                    levels.setdefault(round(c[1] / mine["median_diameter_m"]), []).append(phi)
+            lines += [
+                f"The weakest bin's probes by height (centre above the plate, in d): "
+                + ", ".join(f"{y} d {sum(v) / len(v):.3f} ({len(v)})" for y, v in sorted(levels.items()))
+                + ".",
+                "",
+            ]
     path = os.path.join(OUT, "dem-validation.md" if only is None else f"dem-validation-{only}.md")
     open(path, "w").write("\n".join(lines) + "\n")
     print("\n".join(lines))
