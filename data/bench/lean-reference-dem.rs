@@ -6,8 +6,8 @@
 // x and z, the benchmark's constant drive. No I/O in the loop. Not part of the build. Measured here:
 // bed 161-164 ns and fall 35-36 ns a particle-step, against dustcake's 125 and 31 at adbd1c4 (1 thread).
 // Sixteenth session: the fourth argument `batched` runs the pairs' law eight touching pairs at a
-// time in straight loops, as dustcake's lanes.rs does; the bed then took 131-137 ns against the
-// scalar law's 166-175 ns and dustcake's 125-142 ns (1 thread, at f216dba, the same hour).
+// time in straight loops, as dustcake's lanes.rs does; the bed then took 128-145 ns against the
+// scalar law's 166-190 ns and dustcake's 125-142 ns (1 thread, at f216dba, the same hour).
 //   rustc --edition 2021 -C opt-level=3 -C target-cpu=native -o /tmp/lean data/bench/lean-reference-dem.rs
 //   /tmp/lean target/dem-bench/bed_n3500.csv 5000 20           # file, steps, box side in diameters
 //   /tmp/lean target/dem-bench/bed_n3500.csv 5000 20 batched   # the law eight pairs at a time
