@@ -538,7 +538,7 @@ mod tests {
 
     /// A simple cubic lattice of spacing s touching (s = d): packing
     /// fraction pi/6 and coordination 6, both exact.
-    fn cubic(layers: usize, per_side: usize, d: f64) -> Packing {
+    pub(super) fn cubic(layers: usize, per_side: usize, d: f64) -> Packing {
         let mut positions = Vec::new();
         for iy in 0..layers {
             for ix in 0..per_side {

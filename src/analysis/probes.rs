@@ -232,22 +232,14 @@ mod tests {
     /// `layers` high over `side x side` sites, with `layers_right` layers
     /// instead on the half x >= side / 2.
     fn stepped_lattice(layers: usize, layers_right: usize, side: usize, d: f64) -> Packing {
-        let mut positions = Vec::new();
-        for ix in 0..side {
-            let height = if 2 * ix >= side { layers_right } else { layers };
-            for iy in 0..height {
-                for iz in 0..side {
-                    positions.push([(ix as f64 + 0.5) * d, (iy as f64 + 0.5) * d, (iz as f64 + 0.5) * d]);
-                }
-            }
-        }
-        let n = positions.len();
-        Packing {
-            positions,
-            radii: vec![0.5 * d; n],
-            box_x_m: side as f64 * d,
-            box_z_m: side as f64 * d,
-        }
+        let mut lattice = super::super::tests::cubic(layers, side, d);
+        let low_half = |p: &[f64; 3]| p[0] >= 0.5 * side as f64 * d && p[1] > layers_right as f64 * d;
+        let kept: Vec<usize> = (0..lattice.positions.len())
+            .filter(|&i| !low_half(&lattice.positions[i]))
+            .collect();
+        lattice.positions = kept.iter().map(|&i| lattice.positions[i]).collect();
+        lattice.radii = kept.iter().map(|&i| lattice.radii[i]).collect();
+        lattice
     }
 
     /// The lens of two spheres in its known cases: two unit spheres one
