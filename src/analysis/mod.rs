@@ -72,6 +72,18 @@ pub enum AnalysisError {
         /// The limit in percent.
         limit: f64,
     },
+    /// A probe sphere too large for the periodic box: it would meet a
+    /// particle through more than one of its images.
+    #[error(
+        "a probe sphere of radius {} does not fit the box: with the largest particle it must stay within half the shorter side, so at most {}",
+        Pretty(*.radius, LENGTH_DISPLAY), Pretty(*.limit, LENGTH_DISPLAY)
+    )]
+    ProbeTooLarge {
+        /// The probe radius asked for [m].
+        radius: f64,
+        /// The largest probe radius the box allows [m].
+        limit: f64,
+    },
     /// The core is empty: the packing is thinner than the layers left out.
     #[error(
         "the packing is {} high, no more than the {} at the plate and the {} below its top that the core leaves out",

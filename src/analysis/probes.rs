@@ -6,7 +6,7 @@
 //! the low side as part of its core. A probe sphere kept wholly inside the
 //! deposit measures the structure where it stands.
 
-use super::Packing;
+use super::{AnalysisError, Packing};
 use crate::dem::neighbours::periodic;
 
 /// Volume shared by a sphere of radius `a` and one of radius `r` whose
@@ -117,8 +117,18 @@ impl Packing {
     /// The surface is a height map on cells about one median diameter wide
     /// (each cell's highest particle top); "near" is every cell whose centre
     /// lies within the probe radius plus one diameter of the probe's axis,
-    /// so that the cells cover the probe's footprint.
-    pub fn local_spheres(&self, radius_m: f64, margin_m: f64) -> LocalSpheres {
+    /// so that the cells cover the probe's footprint. A probe must stay
+    /// within half the shorter side with the largest particle, so that it
+    /// meets each particle through one image only.
+    pub fn local_spheres(&self, radius_m: f64, margin_m: f64) -> Result<LocalSpheres, AnalysisError> {
+        let largest = self.radii.iter().copied().fold(0.0, f64::max);
+        let limit = 0.5 * self.box_x_m.min(self.box_z_m) - largest;
+        if !(radius_m > 0.0 && radius_m <= limit) {
+            return Err(AnalysisError::ProbeTooLarge {
+                radius: radius_m,
+                limit: limit.max(0.0),
+            });
+        }
         let d = self.median_diameter();
         // Whole cells and grid steps per side, so that a box of 30 d cut
         // by d gives 30 cells even when the quotient rounds to 29.999...
@@ -162,12 +172,12 @@ impl Packing {
                 }
             }
         }
-        LocalSpheres {
+        Ok(LocalSpheres {
             radius_m,
             margin_m,
             centres_m: centres,
             packing_fraction,
-        }
+        })
     }
 }
 
@@ -327,7 +337,10 @@ mod tests {
     fn probes_stay_inside_a_stepped_deposit() {
         let d = 1e-5;
         let deposit = stepped_lattice(12, 3, 16, d);
-        let spheres = deposit.local_spheres(2.0 * d, d);
+        let spheres = deposit.local_spheres(2.0 * d, d).unwrap();
+        // A probe wider than half the box would meet particles twice.
+        let too_large = deposit.local_spheres(7.6 * d, d).unwrap_err();
+        assert!(matches!(too_large, AnalysisError::ProbeTooLarge { limit, .. } if (limit - 7.5 * d).abs() < 1e-18));
         assert!(!spheres.centres_m.is_empty());
         for (c, phi) in spheres.centres_m.iter().zip(&spheres.packing_fraction) {
             assert!(c[1] - 2.0 * d >= d - 1e-18, "a probe below the margin: {c:?}");

@@ -134,7 +134,12 @@ pub struct FieldBin {
 /// Field bins of the probe table.
 const FIELD_BINS: usize = 5;
 
-fn local_analysis(packing: &Packing, scene: &crate::dem::DemScene, cells: usize, probe_radius_m: f64) -> LocalAnalysis {
+fn local_analysis(
+    packing: &Packing,
+    scene: &crate::dem::DemScene,
+    cells: usize,
+    probe_radius_m: f64,
+) -> anyhow::Result<LocalAnalysis> {
     let d = packing.median_diameter();
     let maps = packing.local_maps(cells, &Options::for_diameter(d));
     let field_at = |x: f64, z: f64| crate::dem::local_field(&scene.field, packing.box_x_m, packing.box_z_m, x, z);
@@ -147,7 +152,7 @@ fn local_analysis(packing: &Packing, scene: &crate::dem::DemScene, cells: usize,
         })
         .collect();
     // One median diameter of clearance from the plate and the surface.
-    let spheres = packing.local_spheres(probe_radius_m, d);
+    let spheres = packing.local_spheres(probe_radius_m, d).context("--probe-radius")?;
     let probe_field: Vec<f64> = spheres.centres_m.iter().map(|c| field_at(c[0], c[2])).collect();
     let coefficients = crate::model::Coefficients::thesis();
     let by_field = crate::analysis::probes::binned(&probe_field, &spheres.packing_fraction, FIELD_BINS)
@@ -160,7 +165,7 @@ fn local_analysis(packing: &Packing, scene: &crate::dem::DemScene, cells: usize,
             eq_6_8: crate::model::packing_fraction(d, bin.mean_x, &coefficients).map_err(|e| e.to_string()),
         })
         .collect();
-    LocalAnalysis {
+    Ok(LocalAnalysis {
         cells,
         field_packing_correlation: crate::analysis::correlation(&field, &maps.packing_fraction),
         field_height_correlation: crate::analysis::correlation(&field, &maps.height_m),
@@ -176,7 +181,7 @@ fn local_analysis(packing: &Packing, scene: &crate::dem::DemScene, cells: usize,
             packing_fraction: spheres.packing_fraction,
             by_field,
         },
-    }
+    })
 }
 
 fn parse_box(text: &str) -> anyhow::Result<(f64, f64)> {
@@ -316,7 +321,8 @@ pub fn run(args: &AnalyzeArgs, out: &mut impl Write) -> anyhow::Result<Outcome> 
     let local = scene
         .as_ref()
         .filter(|s| s.field.shape != crate::dem::FieldShape::Uniform)
-        .map(|s| local_analysis(&packing, s, args.cells, probe_radius_m));
+        .map(|s| local_analysis(&packing, s, args.cells, probe_radius_m))
+        .transpose()?;
     let (rdf_r, rdf_g) = packing.radial_distribution(&Options::for_diameter(d), 4.0 * d, 80);
     let histogram = histogram(&diameters, 20);
     // Eq. 4.7 needs the run's material and field: run folders only.

@@ -153,6 +153,13 @@ fn a_run_under_a_non_uniform_field_gets_probe_spheres_by_field() {
         assert!(bin["eq_6_8"]["Ok"].as_f64().is_some(), "{bin}");
     }
     dustcake_in(Some(dir.path()), &["analyze", "run", "--probe-radius=-3um"]).bad_input("--probe-radius");
+    // The box is 150 um: a probe must stay within half of it with the 5 um radius.
+    let too_large =
+        dustcake_in(Some(dir.path()), &["analyze", "run", "--probe-radius", "1mm"]).bad_input("--probe-radius");
+    assert!(
+        too_large.contains("does not fit the box") && too_large.contains("70 µm"),
+        "{too_large}"
+    );
 }
 
 #[test]
