@@ -18,6 +18,8 @@ target/validation-runs, so an interrupted validation resumes.
    height over columns of the plate, and the packing fraction of Section
    4.3.4's probe spheres by local field against Eq. 6.8.
 """
+import csv
+import gzip
 import json
 import math
 import os
@@ -80,6 +82,24 @@ def eq_6_9(rho):
 
 def predict(d, e):
     return json.loads(sh(BIN, "predict", "--diameter", d, "--field", e, "--format", "json"))
+
+
+def particles_by_id(folder):
+    """id -> (x, y, z) of a run folder's particles.csv.gz."""
+    with gzip.open(os.path.join(folder, "particles.csv.gz"), "rt") as f:
+        return {int(r["id"]): (float(r["x"]), float(r["y"]), float(r["z"])) for r in csv.DictReader(f)}
+
+
+def elliptical_field(x, z, side, k=0.4, aspect=2.0, floor=0.05, peak=1e6):
+    """Table 4.2's ellipse with the corner quarters (as src/dem local_field)."""
+    a, b = k * side, k * side / aspect
+
+    def shape(dx, dz):
+        return max(1.0 - dx * dx / (a * a) - dz * dz / (b * b), 0.0)
+
+    centre = shape(x - side / 2, z - side / 2)
+    corner = shape(x if x < side / 2 else x - side, z if z < side / 2 else z - side)
+    return peak * max(centre, corner, floor)
 
 
 def main():
@@ -167,11 +187,11 @@ def main():
                 "",
             ]
         for name, label, extra in scenes:
-            folder = run(
-                name,
+            scene_args = [
                 "--diameter", "10um", "--field", "1e6V/m", "--field-shape", "elliptical",
                 "--arrangement", "0.4", "--aspect", "2", *extra,
-            )
+            ]
+            folder = run(name, *scene_args)
             r = record(folder)
             mine = analyze(folder, "--cells", "5")
             local = mine["local"]
@@ -210,6 +230,28 @@ def main():
                 f"The weakest bin's probes by height (centre above the plate, in d): "
                 + ", ".join(f"{y} d {sum(v) / len(v):.3f} ({len(v)})" for y, v in sorted(levels.items()))
                 + ".",
+                "",
+            ]
+            # Where the weak field's particles came from: the same scene after one step is its start.
+            start = particles_by_id(run(name + "-start", *scene_args, "--steps", "1"))
+            end = particles_by_id(folder)
+            side = float(r["box_x_m"])
+            d_m = mine["median_diameter_m"]
+            strong = 0.2 * 1e6
+            layers = []
+            for low_d, high_d in [(0, 6), (6, 12), (12, 1e9)]:
+                ids = [
+                    i
+                    for i, (x, y, z) in end.items()
+                    if elliptical_field(x, z, side) < high and low_d <= y / d_m < high_d
+                ]
+                came = sum(1 for i in ids if elliptical_field(start[i][0], start[i][2], side) >= strong)
+                span = f"{low_d}-{high_d} d" if high_d < 1e9 else f"{low_d} d and up"
+                layers.append(f"{span}: {len(ids)} particles, {100 * came / max(len(ids), 1):.0f} % from over the strong field")
+            lines += [
+                f"Where the weakest bin's particles (field below {high:.3g} V/m) started, by their final height: "
+                + "; ".join(layers)
+                + f" (\"strong\": {strong:.3g} V/m or more at the start's x, z).",
                 "",
             ]
     path = os.path.join(OUT, "dem-validation.md" if only is None else f"dem-validation-{only}.md")
