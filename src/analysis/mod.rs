@@ -276,6 +276,17 @@ impl Packing {
             .collect()
     }
 
+    /// The distance between two points of the box [m], across its periodic
+    /// sides (the nearest image).
+    pub fn distance(&self, a: [f64; 3], b: [f64; 3]) -> f64 {
+        let d = [
+            periodic(b[0] - a[0], self.box_x_m),
+            b[1] - a[1],
+            periodic(b[2] - a[2], self.box_z_m),
+        ];
+        (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+    }
+
     /// Every pair (i < j) whose centres lie closer than `cutoff` [m].
     pub fn pairs_within(&self, cutoff: f64) -> Vec<(usize, usize, f64)> {
         let n = self.positions.len();
@@ -315,13 +326,7 @@ impl Packing {
                                 continue;
                             }
                             seen.push(j);
-                            let q = self.positions[j];
-                            let d = [
-                                periodic(q[0] - p[0], self.box_x_m),
-                                q[1] - p[1],
-                                periodic(q[2] - p[2], self.box_z_m),
-                            ];
-                            let distance = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+                            let distance = self.distance(p, self.positions[j]);
                             if distance < cutoff {
                                 pairs.push((i, j, distance));
                             }

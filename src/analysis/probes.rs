@@ -69,14 +69,7 @@ impl<'a> SphereProbe<'a> {
             neighbourhood(ix, self.columns_x).flat_map(|cx| neighbourhood(iz, self.columns_z).map(move |cz| (cx, cz)))
         {
             for &i in &self.members[cz * self.columns_x + cx] {
-                let q = p.positions[i];
-                let d = [
-                    periodic(q[0] - centre[0], p.box_x_m),
-                    q[1] - centre[1],
-                    periodic(q[2] - centre[2], p.box_z_m),
-                ];
-                let distance = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-                solid += sphere_sphere_volume(distance, self.radius_m, p.radii[i]);
+                solid += sphere_sphere_volume(p.distance(centre, p.positions[i]), self.radius_m, p.radii[i]);
             }
         }
         solid / (4.0 / 3.0 * std::f64::consts::PI * self.radius_m.powi(3))
