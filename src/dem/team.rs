@@ -772,6 +772,8 @@ fn steps(
     let mut mark = std::time::Instant::now();
     // Whether the free chunks hold the next state (see `ChunkState::carried`).
     let mut carried = false;
+    // Passes from the carried state so far (see `FreeBlock`).
+    let mut free_passes = 0;
     loop {
         if at == Start::Drift {
             let moved = kick_and_drift(shared, own);
@@ -819,13 +821,16 @@ fn steps(
         );
         let particle = number(team, particle);
         if let Err(e) = check_overlap(team, clock.steps, ratio, particle) {
+            catch_up_free(shared, own, states, free_passes);
             publish_free(shared, own, states, carried);
             return (End::Failed(e), clock);
         }
 
         // Gather, plate, field, second half kick.
         let kick_after = !matches!(goal, Goal::Initial);
-        let stats = particle_pass(shared, &law, own, states, kick_after, drift_ahead, carried);
+        let from_carried = carried.then_some(free_passes);
+        let stats = particle_pass(shared, &law, own, states, kick_after, drift_ahead, from_carried);
+        free_passes += usize::from(carried);
         carried = kick_after && drift_ahead;
         *passed = true;
         let slot = &shared.slots[me];
@@ -845,6 +850,7 @@ fn steps(
         macro_rules! finish {
             ($end:expr) => {{
                 if drifted {
+                    catch_up_free(shared, own, states, free_passes);
                     restore_full_step(shared, own, states);
                 }
                 return ($end, clock);
@@ -959,6 +965,7 @@ fn steps(
         if drifted {
             let moved = shared.slots.iter().map(|s| load_f64(&s.moved_sq)).fold(0.0, f64::max);
             if moved > 0.25 * skin * skin || team.list_stale {
+                catch_up_free(shared, own, states, free_passes);
                 publish_free(shared, own, states, carried);
                 prebuild(shared, me, times);
                 return (End::Rebuild, clock);
@@ -1330,6 +1337,32 @@ struct ChunkState {
     /// turning path gives a spin of zero the same bits as the still one).
     free: bool,
     free_turns: Option<bool>,
+    /// A free chunk's steps taken ahead (see [`FreeBlock`]).
+    block: FreeBlock,
+}
+
+/// Steps a free chunk takes in one visit: see [`FreeBlock`].
+const FREE_BLOCK: usize = 8;
+
+/// A free chunk in a run meets nothing and nobody reads its state until
+/// the segment ends, so it takes [`FREE_BLOCK`] steps at one visit, while
+/// its state is in L1, instead of one a visit (at N = 28000 the chunks'
+/// state outgrows L2, and a free particle-step cost 13-15 ns against 8-9 ns
+/// at N = 3500). What the steps between visits need of it is kept per
+/// step: its lanes' kinetic energies (the run sums them in slot order, so
+/// the history keeps its bits), its largest speed and displacement, and its
+/// first lane that is not finite. A segment that ends inside a block (a
+/// list build, a stop, a failure) redoes the chunk's steps from the state
+/// at the block's start up to the step it ended on ([`catch_up_free`]).
+#[derive(Clone, Default)]
+struct FreeBlock {
+    /// The carried state at the block's first step.
+    start: [[[f64; CHUNK]; 3]; 3],
+    kinetic: [[f64; CHUNK]; FREE_BLOCK],
+    speed_sq: [f64; FREE_BLOCK],
+    moved_sq: [f64; FREE_BLOCK],
+    /// The first lane not finite, plus one; 0 when all are.
+    bad: [u8; FREE_BLOCK],
 }
 
 /// One chunk's scratch, lane by lane: what the per-particle part of the
@@ -1361,7 +1394,8 @@ struct Chunk {
 /// vectorise (one particle at a time, they were most of the pass in a
 /// dilute cloud). Each particle's operations, and the order of the sums
 /// over particles, are those of one particle at a time, so the bits are
-/// the same.
+/// the same. `carried` is, when the free chunks hold the next state, how
+/// many passes of the segment have started from it before this one.
 fn particle_pass(
     shared: &Shared<'_>,
     law: &lanes::LawConstants,
@@ -1369,7 +1403,7 @@ fn particle_pass(
     states: &mut [ChunkState],
     kick_after: bool,
     drift_ahead: bool,
-    carried: bool,
+    carried: Option<usize>,
 ) -> ParticleStats {
     let team = &shared.team;
     let mut stats = ParticleStats {
@@ -1382,54 +1416,45 @@ fn particle_pass(
     let mut chunk = Chunk::default();
     let mut plate = PlateBatch::default();
     let mut padded = PaddedProps::default();
-    let lanes = Lanes {
-        dt: team.constants.dt_s,
-        side_x: team.constants.side_x_m,
-        side_z: team.constants.side_z_m,
-        image_force: team.field.image_force,
-    };
+    let lanes = Lanes::of(team);
     let range = own.range.clone();
     let mut start = range.start;
     let mut group_kinetic = 0.0;
     for state in states.iter_mut() {
         let len = (range.end - start).min(CHUNK);
         // A free chunk in a run keeps its next state to itself.
-        if !carried {
+        if carried.is_none() {
             state.free = kick_after && drift_ahead && chunk_is_free(team, start, len);
             state.free_turns = None;
         }
         let free = state.free;
-        let from_carried = free && carried;
-        let turns = if from_carried {
-            free_chunk(team, len, &mut chunk, state);
-            let turns = state.free_turns.unwrap_or_else(|| free_turning(state, len));
-            state.free_turns = Some(turns);
-            turns
+        if let Some(passes) = carried.filter(|_| free) {
+            // A free chunk steps a block ahead at the block's first step,
+            // and then gives each step's sums, in the other loop's order
+            // (it has no contacts, no plate and no shared stores).
+            let offset = passes % FREE_BLOCK;
+            if offset == 0 {
+                state.block.start = state.carried;
+                advance_free(team, &lanes, len, start, &mut chunk, state, &mut padded, FREE_BLOCK);
+            }
+            let block = &state.block;
+            if stats.bad.is_none() && block.bad[offset] > 0 {
+                stats.bad = Some(start + usize::from(block.bad[offset]) - 1);
+            }
+            for lane in 0..len {
+                group_kinetic += block.kinetic[offset][lane];
+            }
+            stats.max_speed_sq = stats.max_speed_sq.max(block.speed_sq[offset]);
+            stats.moved_sq = stats.moved_sq.max(block.moved_sq[offset]);
         } else {
             gather_and_plate(shared, law, &mut plate, own, start, len, &mut chunk, state);
-            turning(state, len)
-        };
-        let props = Props::of(team, start, &mut padded);
-        lanes.advance(kick_after, drift_ahead, turns, from_carried, &mut chunk, state, &props);
-        let kin = team.kinematics;
-        if free && !from_carried {
-            state.carried = chunk.next;
-        }
-        if from_carried {
-            // The other loop's sums for a free chunk, in the same order:
-            // it has no contacts, no plate and no shared stores. (One loop
-            // that skips those for a free chunk made free flight's particle
-            // pass 8 % slower: 0.192 s against 0.178 s, least of 6.)
-            for lane in 0..len {
-                let c = &chunk;
-                if stats.bad.is_none() && !c.finite[lane] {
-                    stats.bad = Some(start + lane);
-                }
-                group_kinetic += c.kinetic[lane];
-                stats.max_speed_sq = stats.max_speed_sq.max(c.speed_sq[lane]);
-                stats.moved_sq = stats.moved_sq.max(c.moved_sq[lane]);
+            let turns = turning(state, len);
+            let props = Props::of(team, start, &mut padded);
+            lanes.advance(kick_after, drift_ahead, turns, false, &mut chunk, state, &props);
+            let kin = team.kinematics;
+            if free {
+                state.carried = chunk.next;
             }
-        } else {
             for lane in 0..len {
                 let i = start + lane;
                 let c = &chunk;
@@ -1463,6 +1488,65 @@ fn particle_pass(
         }
     }
     stats
+}
+
+/// Advances a free chunk `steps` steps from its carried state, keeping
+/// each step's sums in its block (see [`FreeBlock`]): the operations of as
+/// many passes, so the bits are theirs.
+#[allow(clippy::too_many_arguments)]
+fn advance_free(
+    team: &Team<'_>,
+    lanes: &Lanes,
+    len: usize,
+    start: usize,
+    chunk: &mut Chunk,
+    state: &mut ChunkState,
+    padded: &mut PaddedProps,
+    steps: usize,
+) {
+    let turns = state.free_turns.unwrap_or_else(|| free_turning(state, len));
+    state.free_turns = Some(turns);
+    let props = Props::of(team, start, padded);
+    for step in 0..steps {
+        free_chunk(team, len, chunk, state);
+        lanes.advance(true, true, turns, true, chunk, state, &props);
+        // Over the chunk's own lanes, as the pass's running maxima (the
+        // maximum of speeds, NaN aside, does not depend on the order).
+        let block = &mut state.block;
+        block.kinetic[step] = chunk.kinetic;
+        block.speed_sq[step] = chunk.speed_sq[..len].iter().fold(0.0, |m, &s| f64::max(m, s));
+        block.moved_sq[step] = chunk.moved_sq[..len].iter().fold(0.0, |m, &s| f64::max(m, s));
+        block.bad[step] = chunk.finite[..len]
+            .iter()
+            .position(|&f| !f)
+            .map_or(0, |lane| lane as u8 + 1);
+    }
+}
+
+/// Brings the worker's free chunks back from the steps they took ahead to
+/// the step of their `passes`-th pass from the carried state (counted from
+/// one in the segment), where the segment ends: from the state at the
+/// block's start, the same steps again.
+fn catch_up_free(shared: &Shared<'_>, own: &Own<'_>, states: &mut [ChunkState], passes: usize) {
+    let Some(last) = passes.checked_sub(1) else {
+        return;
+    };
+    let offset = last % FREE_BLOCK;
+    if offset == FREE_BLOCK - 1 {
+        return;
+    }
+    let team = &shared.team;
+    let lanes = Lanes::of(team);
+    let mut chunk = Chunk::default();
+    let mut padded = PaddedProps::default();
+    let range = own.range.clone();
+    for (state, start) in states.iter_mut().zip(range.clone().step_by(CHUNK)) {
+        if state.free {
+            let len = (range.end - start).min(CHUNK);
+            state.carried = state.block.start;
+            advance_free(team, &lanes, len, start, &mut chunk, state, &mut padded, offset + 1);
+        }
+    }
 }
 
 /// Whether the `len` slots from `start` all hold free particles (see
@@ -1823,6 +1907,15 @@ fn turning(s: &ChunkState, len: usize) -> bool {
 }
 
 impl Lanes {
+    fn of(team: &Team<'_>) -> Lanes {
+        Lanes {
+            dt: team.constants.dt_s,
+            side_x: team.constants.side_x_m,
+            side_z: team.constants.side_z_m,
+            image_force: team.field.image_force,
+        }
+    }
+
     /// [`Lanes::lanes`] for this pass (`kick_after`, `drift_ahead`), this
     /// chunk (`turning`, see [`turning`]) and the scene's image force: each
     /// combination is its own loop, free of what it does not need.

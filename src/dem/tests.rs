@@ -545,59 +545,70 @@ fn an_overlap_beyond_the_limit_stops_the_run_naming_step_and_particle() {
 
 /// A run that stops on an overlap leaves every particle as the failing
 /// step found it, those still falling free included (a run steps them
-/// apart from the shared state, see `team::free_chunk`): the state is that
-/// of the same scene stepped one step at a time to the same error. After
-/// ten quiet steps one particle of a listed pair is sent at its partner,
-/// fast enough to overlap beyond the limit at its first contact step.
+/// apart from the shared state, and several steps ahead at a visit, see
+/// `team::FreeBlock`): the state is that of the same scene stepped one step
+/// at a time to the same error. After ten quiet steps one particle of a
+/// listed pair is sent at its partner, fast enough to overlap beyond the
+/// limit at its first contact step, and then a third as fast and a tenth:
+/// those fail some steps into the run, while free particles have stepped
+/// ahead of the step that failed.
 #[test]
 fn a_failed_run_leaves_every_particle_where_the_failing_step_found_it() {
-    let disturbed = || {
-        let mut scene = DemScene::default();
-        scene.particles = 300;
-        scene.field.field_v_per_m = 1e5;
-        scene.run.max_overlap_fraction = 0.005;
-        let mut sim = Simulation::new(scene).unwrap();
-        let status = sim
-            .run(Some(10), 1000, &AtomicBool::new(false), &mut |_| {}, &mut Vec::new())
-            .unwrap();
-        assert_eq!(status, RunStatus::StepsDone);
-        let list = &sim.neighbours;
-        let row = (0..list.order.len())
-            .find(|&a| list.offsets[a + 1] > list.offsets[a])
-            .expect("a listed pair");
-        let (i, j) = (
-            list.order[row] as usize,
-            list.order[list.partners[list.offsets[row]] as usize] as usize,
+    let mut steps_into_the_run = Vec::new();
+    for per_step in [0.02, 0.006, 0.002] {
+        let disturbed = || {
+            let mut scene = DemScene::default();
+            scene.particles = 300;
+            scene.field.field_v_per_m = 1e5;
+            scene.run.max_overlap_fraction = 0.005;
+            let mut sim = Simulation::new(scene).unwrap();
+            let status = sim
+                .run(Some(10), 1000, &AtomicBool::new(false), &mut |_| {}, &mut Vec::new())
+                .unwrap();
+            assert_eq!(status, RunStatus::StepsDone);
+            let list = &sim.neighbours;
+            let row = (0..list.order.len())
+                .find(|&a| list.offsets[a + 1] > list.offsets[a])
+                .expect("a listed pair");
+            let (i, j) = (
+                list.order[row] as usize,
+                list.order[list.partners[list.offsets[row]] as usize] as usize,
+            );
+            let (xi, xj) = (sim.particles.position[i], sim.particles.position[j]);
+            let d = [xj[0] - xi[0], xj[1] - xi[1], xj[2] - xi[2]];
+            let length = dot(d, d).sqrt();
+            let speed = per_step * sim.particles.radius[i] / sim.constants.dt_s;
+            sim.particles.velocity[i] = d.map(|c| c / length * speed);
+            (sim, i, j)
+        };
+        let (mut run, i, j) = disturbed();
+        let run_error = run
+            .run(None, 1000, &AtomicBool::new(false), &mut |_| {}, &mut Vec::new())
+            .unwrap_err();
+        let free = run.neighbours.free.iter().filter(|&&f| f).count();
+        assert!(free > 100, "{free} of 300 particles free when it failed");
+        let (mut stepped, _, _) = disturbed();
+        let step_error = loop {
+            if let Err(e) = stepped.step() {
+                break e;
+            }
+        };
+        let DemError::Unstable { particle, reason, step } = &run_error else {
+            panic!("{run_error}")
+        };
+        assert!(
+            reason.contains("overlap") && (*particle == i || *particle == j),
+            "{run_error}"
         );
-        let (xi, xj) = (sim.particles.position[i], sim.particles.position[j]);
-        let d = [xj[0] - xi[0], xj[1] - xi[1], xj[2] - xi[2]];
-        let length = dot(d, d).sqrt();
-        let speed = 0.02 * sim.particles.radius[i] / sim.constants.dt_s;
-        sim.particles.velocity[i] = d.map(|c| c / length * speed);
-        (sim, i, j)
-    };
-    let (mut run, i, j) = disturbed();
-    let run_error = run
-        .run(None, 1000, &AtomicBool::new(false), &mut |_| {}, &mut Vec::new())
-        .unwrap_err();
-    let free = run.neighbours.free.iter().filter(|&&f| f).count();
-    assert!(free > 100, "{free} of 300 particles free when it failed");
-    let (mut stepped, _, _) = disturbed();
-    let step_error = loop {
-        if let Err(e) = stepped.step() {
-            break e;
-        }
-    };
-    let DemError::Unstable { particle, reason, .. } = &run_error else {
-        panic!("{run_error}")
-    };
-    assert!(
-        reason.contains("overlap") && (*particle == i || *particle == j),
-        "{run_error}"
-    );
-    assert_eq!(run_error.to_string(), step_error.to_string());
-    assert_eq!(bits(&run.particles.position), bits(&stepped.particles.position));
-    assert_eq!(bits(&run.particles.velocity), bits(&stepped.particles.velocity));
+        assert_eq!(run_error.to_string(), step_error.to_string());
+        assert_eq!(bits(&run.particles.position), bits(&stepped.particles.position));
+        assert_eq!(bits(&run.particles.velocity), bits(&stepped.particles.velocity));
+        steps_into_the_run.push(step - 10);
+    }
+    // The first fails at the run's first step; the others must fail later
+    // for the check to reach free particles that stepped ahead.
+    assert_eq!(steps_into_the_run[0], 1, "{steps_into_the_run:?}");
+    assert!(steps_into_the_run[1..].iter().all(|&s| s > 2), "{steps_into_the_run:?}");
 }
 
 /// 100 particles after ten quiet steps at E = 1e5 V/m, with particle 37's
