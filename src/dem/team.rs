@@ -708,6 +708,7 @@ fn worker(
     reporter: Option<Reporter<'_>>,
 ) -> (End, Clock, PhaseTimes) {
     let mut states = vec![ChunkState::default(); own.range.len().div_ceil(CHUNK)];
+    let mut free = FreeSums::new(states.len());
     let mut passed = false;
     let mut times = PhaseTimes::default();
     let (end, clock) = steps(
@@ -715,6 +716,7 @@ fn worker(
         me,
         &mut own,
         &mut states,
+        &mut free,
         &mut passed,
         &mut times,
         start,
@@ -742,6 +744,7 @@ fn steps(
     me: usize,
     own: &mut Own<'_>,
     states: &mut [ChunkState],
+    free: &mut FreeSums,
     passed: &mut bool,
     times: &mut PhaseTimes,
     start: Start,
@@ -821,15 +824,15 @@ fn steps(
         );
         let particle = number(team, particle);
         if let Err(e) = check_overlap(team, clock.steps, ratio, particle) {
-            catch_up_free(shared, own, states, free_passes);
-            publish_free(shared, own, states, carried);
+            catch_up_free(shared, own, states, free, free_passes);
+            publish_free(shared, own, states, free, carried);
             return (End::Failed(e), clock);
         }
 
         // Gather, plate, field, second half kick.
         let kick_after = !matches!(goal, Goal::Initial);
         let from_carried = carried.then_some(free_passes);
-        let stats = particle_pass(shared, &law, own, states, kick_after, drift_ahead, from_carried);
+        let stats = particle_pass(shared, &law, own, states, free, kick_after, drift_ahead, from_carried);
         free_passes += usize::from(carried);
         carried = kick_after && drift_ahead;
         *passed = true;
@@ -850,7 +853,7 @@ fn steps(
         macro_rules! finish {
             ($end:expr) => {{
                 if drifted {
-                    catch_up_free(shared, own, states, free_passes);
+                    catch_up_free(shared, own, states, free, free_passes);
                     restore_full_step(shared, own, states);
                 }
                 return ($end, clock);
@@ -965,8 +968,8 @@ fn steps(
         if drifted {
             let moved = shared.slots.iter().map(|s| load_f64(&s.moved_sq)).fold(0.0, f64::max);
             if moved > 0.25 * skin * skin || team.list_stale {
-                catch_up_free(shared, own, states, free_passes);
-                publish_free(shared, own, states, carried);
+                catch_up_free(shared, own, states, free, free_passes);
+                publish_free(shared, own, states, free, carried);
                 prebuild(shared, me, times);
                 return (End::Rebuild, clock);
             }
@@ -1330,18 +1333,17 @@ struct ChunkState {
     /// shared kinematics, which nobody else reads for it until the segment
     /// ends ([`publish_free`]).
     carried: [[[f64; CHUNK]; 3]; 3],
-    /// Whether the chunk is free in this segment (set by its first pass),
-    /// and, once a pass from its carried state has asked, whether it may
-    /// turn: nothing changes either until the segment ends (a free
-    /// particle's spin keeps its bits, or loses a zero's sign, and the
+    /// Once a pass of a free chunk from its carried state has asked,
+    /// whether it may turn: that does not change until the segment ends (a
+    /// free particle's spin keeps its bits, or loses a zero's sign, and the
     /// turning path gives a spin of zero the same bits as the still one).
-    free: bool,
     free_turns: Option<bool>,
-    /// A free chunk's steps taken ahead (see [`FreeBlock`]).
-    block: FreeBlock,
+    /// A free chunk's carried state at the first step of its block (see
+    /// [`FreeSums`]).
+    block_start: [[[f64; CHUNK]; 3]; 3],
 }
 
-/// Steps a free chunk takes in one visit: see [`FreeBlock`].
+/// Steps a free chunk takes in one visit: see [`FreeSums`].
 const FREE_BLOCK: usize = 8;
 
 /// A free chunk in a run meets nothing and nobody reads its state until
@@ -1354,15 +1356,33 @@ const FREE_BLOCK: usize = 8;
 /// first lane that is not finite. A segment that ends inside a block (a
 /// list build, a stop, a failure) redoes the chunk's steps from the state
 /// at the block's start up to the step it ended on ([`catch_up_free`]).
-#[derive(Clone, Default)]
-struct FreeBlock {
-    /// The carried state at the block's first step.
-    start: [[[f64; CHUNK]; 3]; 3],
-    kinetic: [[f64; CHUNK]; FREE_BLOCK],
-    speed_sq: [f64; FREE_BLOCK],
-    moved_sq: [f64; FREE_BLOCK],
+///
+/// These sums, and whether each chunk is free, are kept apart from the
+/// chunks' states, by the step's place in the block and then by chunk: a
+/// step between visits reads consecutive chunks' values one after another
+/// and no chunk's state. (Kept in the states, 5.6 KB apart, the first load
+/// of each chunk's was 9 % of a fall's samples at N = 28000, and its energies
+/// 4 %: one cache miss each a chunk and step.)
+struct FreeSums {
+    /// Whether each chunk is free in this segment (set by its first pass).
+    free: Vec<bool>,
+    kinetic: [Vec<[f64; CHUNK]>; FREE_BLOCK],
+    speed_sq: [Vec<f64>; FREE_BLOCK],
+    moved_sq: [Vec<f64>; FREE_BLOCK],
     /// The first lane not finite, plus one; 0 when all are.
-    bad: [u8; FREE_BLOCK],
+    bad: [Vec<u8>; FREE_BLOCK],
+}
+
+impl FreeSums {
+    fn new(chunks: usize) -> FreeSums {
+        FreeSums {
+            free: vec![false; chunks],
+            kinetic: std::array::from_fn(|_| vec![[0.0; CHUNK]; chunks]),
+            speed_sq: std::array::from_fn(|_| vec![0.0; chunks]),
+            moved_sq: std::array::from_fn(|_| vec![0.0; chunks]),
+            bad: std::array::from_fn(|_| vec![0; chunks]),
+        }
+    }
 }
 
 /// One chunk's scratch, lane by lane: what the per-particle part of the
@@ -1396,11 +1416,13 @@ struct Chunk {
 /// over particles, are those of one particle at a time, so the bits are
 /// the same. `carried` is, when the free chunks hold the next state, how
 /// many passes of the segment have started from it before this one.
+#[allow(clippy::too_many_arguments)]
 fn particle_pass(
     shared: &Shared<'_>,
     law: &lanes::LawConstants,
     own: &mut Own<'_>,
     states: &mut [ChunkState],
+    sums: &mut FreeSums,
     kick_after: bool,
     drift_ahead: bool,
     carried: Option<usize>,
@@ -1420,32 +1442,41 @@ fn particle_pass(
     let range = own.range.clone();
     let mut start = range.start;
     let mut group_kinetic = 0.0;
-    for state in states.iter_mut() {
+    for (c, state) in states.iter_mut().enumerate() {
         let len = (range.end - start).min(CHUNK);
         // A free chunk in a run keeps its next state to itself.
         if carried.is_none() {
-            state.free = kick_after && drift_ahead && chunk_is_free(team, start, len);
+            sums.free[c] = kick_after && drift_ahead && chunk_is_free(team, start, len);
             state.free_turns = None;
         }
-        let free = state.free;
+        let free = sums.free[c];
         if let Some(passes) = carried.filter(|_| free) {
             // A free chunk steps a block ahead at the block's first step,
             // and then gives each step's sums, in the other loop's order
             // (it has no contacts, no plate and no shared stores).
             let offset = passes % FREE_BLOCK;
             if offset == 0 {
-                state.block.start = state.carried;
-                advance_free(team, &lanes, len, start, &mut chunk, state, &mut padded, FREE_BLOCK);
+                state.block_start = state.carried;
+                advance_free(
+                    team,
+                    &lanes,
+                    (c, start, len),
+                    &mut chunk,
+                    state,
+                    sums,
+                    &mut padded,
+                    FREE_BLOCK,
+                );
             }
-            let block = &state.block;
-            if stats.bad.is_none() && block.bad[offset] > 0 {
-                stats.bad = Some(start + usize::from(block.bad[offset]) - 1);
+            let bad = sums.bad[offset][c];
+            if stats.bad.is_none() && bad > 0 {
+                stats.bad = Some(start + usize::from(bad) - 1);
             }
-            for lane in 0..len {
-                group_kinetic += block.kinetic[offset][lane];
+            for kinetic in &sums.kinetic[offset][c][..len] {
+                group_kinetic += kinetic;
             }
-            stats.max_speed_sq = stats.max_speed_sq.max(block.speed_sq[offset]);
-            stats.moved_sq = stats.moved_sq.max(block.moved_sq[offset]);
+            stats.max_speed_sq = stats.max_speed_sq.max(sums.speed_sq[offset][c]);
+            stats.moved_sq = stats.moved_sq.max(sums.moved_sq[offset][c]);
         } else {
             gather_and_plate(shared, law, &mut plate, own, start, len, &mut chunk, state);
             let turns = turning(state, len);
@@ -1497,10 +1528,10 @@ fn particle_pass(
 fn advance_free(
     team: &Team<'_>,
     lanes: &Lanes,
-    len: usize,
-    start: usize,
+    (c, start, len): (usize, usize, usize),
     chunk: &mut Chunk,
     state: &mut ChunkState,
+    sums: &mut FreeSums,
     padded: &mut PaddedProps,
     steps: usize,
 ) {
@@ -1512,11 +1543,10 @@ fn advance_free(
         lanes.advance(true, true, turns, true, chunk, state, &props);
         // Over the chunk's own lanes, as the pass's running maxima (the
         // maximum of speeds, NaN aside, does not depend on the order).
-        let block = &mut state.block;
-        block.kinetic[step] = chunk.kinetic;
-        block.speed_sq[step] = chunk.speed_sq[..len].iter().fold(0.0, |m, &s| f64::max(m, s));
-        block.moved_sq[step] = chunk.moved_sq[..len].iter().fold(0.0, |m, &s| f64::max(m, s));
-        block.bad[step] = chunk.finite[..len]
+        sums.kinetic[step][c] = chunk.kinetic;
+        sums.speed_sq[step][c] = chunk.speed_sq[..len].iter().fold(0.0, |m, &s| f64::max(m, s));
+        sums.moved_sq[step][c] = chunk.moved_sq[..len].iter().fold(0.0, |m, &s| f64::max(m, s));
+        sums.bad[step][c] = chunk.finite[..len]
             .iter()
             .position(|&f| !f)
             .map_or(0, |lane| lane as u8 + 1);
@@ -1527,7 +1557,7 @@ fn advance_free(
 /// the step of their `passes`-th pass from the carried state (counted from
 /// one in the segment), where the segment ends: from the state at the
 /// block's start, the same steps again.
-fn catch_up_free(shared: &Shared<'_>, own: &Own<'_>, states: &mut [ChunkState], passes: usize) {
+fn catch_up_free(shared: &Shared<'_>, own: &Own<'_>, states: &mut [ChunkState], sums: &mut FreeSums, passes: usize) {
     let Some(last) = passes.checked_sub(1) else {
         return;
     };
@@ -1540,11 +1570,20 @@ fn catch_up_free(shared: &Shared<'_>, own: &Own<'_>, states: &mut [ChunkState], 
     let mut chunk = Chunk::default();
     let mut padded = PaddedProps::default();
     let range = own.range.clone();
-    for (state, start) in states.iter_mut().zip(range.clone().step_by(CHUNK)) {
-        if state.free {
+    for (c, (state, start)) in states.iter_mut().zip(range.clone().step_by(CHUNK)).enumerate() {
+        if sums.free[c] {
             let len = (range.end - start).min(CHUNK);
-            state.carried = state.block.start;
-            advance_free(team, &lanes, len, start, &mut chunk, state, &mut padded, offset + 1);
+            state.carried = state.block_start;
+            advance_free(
+                team,
+                &lanes,
+                (c, start, len),
+                &mut chunk,
+                state,
+                sums,
+                &mut padded,
+                offset + 1,
+            );
         }
     }
 }
@@ -1594,15 +1633,15 @@ fn free_chunk(team: &Team<'_>, len: usize, c: &mut Chunk, s: &ChunkState) {
 /// Writes the worker's free chunks' next state to the shared kinematics,
 /// where the rest of the run looks for it: before a list build, or a
 /// failure, ends the segment. `carried` is whether a pass has left it.
-fn publish_free(shared: &Shared<'_>, own: &Own<'_>, states: &[ChunkState], carried: bool) {
+fn publish_free(shared: &Shared<'_>, own: &Own<'_>, states: &[ChunkState], sums: &FreeSums, carried: bool) {
     if !carried {
         return;
     }
     let kin = shared.team.kinematics;
     let range = own.range.clone();
-    for (state, start) in states.iter().zip(range.clone().step_by(CHUNK)) {
+    for (c, (state, start)) in states.iter().zip(range.clone().step_by(CHUNK)).enumerate() {
         let len = (range.end - start).min(CHUNK);
-        if !state.free {
+        if !sums.free[c] {
             continue;
         }
         for lane in 0..len {
