@@ -775,7 +775,7 @@ fn steps(
     let mut mark = std::time::Instant::now();
     // Whether the free chunks hold the next state (see `ChunkState::carried`).
     let mut carried = false;
-    // Passes from the carried state so far (see `FreeBlock`).
+    // Passes from the carried state so far (see `FreeSums`).
     let mut free_passes = 0;
     loop {
         if at == Start::Drift {
@@ -1522,7 +1522,7 @@ fn particle_pass(
 }
 
 /// Advances a free chunk `steps` steps from its carried state, keeping
-/// each step's sums in its block (see [`FreeBlock`]): the operations of as
+/// each step's sums (see [`FreeSums`]): the operations of as
 /// many passes, so the bits are theirs.
 #[allow(clippy::too_many_arguments)]
 fn advance_free(

@@ -546,7 +546,7 @@ fn an_overlap_beyond_the_limit_stops_the_run_naming_step_and_particle() {
 /// A run that stops on an overlap leaves every particle as the failing
 /// step found it, those still falling free included (a run steps them
 /// apart from the shared state, and several steps ahead at a visit, see
-/// `team::FreeBlock`): the state is that of the same scene stepped one step
+/// `team::FreeSums`): the state is that of the same scene stepped one step
 /// at a time to the same error. After ten quiet steps one particle of a
 /// listed pair is sent at its partner, fast enough to overlap beyond the
 /// limit at its first contact step, and then a third as fast and a tenth:
