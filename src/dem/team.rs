@@ -708,7 +708,7 @@ fn worker(
     reporter: Option<Reporter<'_>>,
 ) -> (End, Clock, PhaseTimes) {
     let mut states = vec![ChunkState::default(); own.range.len().div_ceil(CHUNK)];
-    let mut free = FreeSums::new(states.len());
+    let mut free_sums = FreeSums::new(states.len());
     let mut passed = false;
     let mut times = PhaseTimes::default();
     let (end, clock) = steps(
@@ -716,7 +716,7 @@ fn worker(
         me,
         &mut own,
         &mut states,
-        &mut free,
+        &mut free_sums,
         &mut passed,
         &mut times,
         start,
@@ -744,7 +744,7 @@ fn steps(
     me: usize,
     own: &mut Own<'_>,
     states: &mut [ChunkState],
-    free: &mut FreeSums,
+    free_sums: &mut FreeSums,
     passed: &mut bool,
     times: &mut PhaseTimes,
     start: Start,
@@ -824,15 +824,24 @@ fn steps(
         );
         let particle = number(team, particle);
         if let Err(e) = check_overlap(team, clock.steps, ratio, particle) {
-            catch_up_free(shared, own, states, free, free_passes);
-            publish_free(shared, own, states, free, carried);
+            catch_up_free(shared, own, states, free_sums, free_passes);
+            publish_free(shared, own, states, free_sums, carried);
             return (End::Failed(e), clock);
         }
 
         // Gather, plate, field, second half kick.
         let kick_after = !matches!(goal, Goal::Initial);
         let from_carried = carried.then_some(free_passes);
-        let stats = particle_pass(shared, &law, own, states, free, kick_after, drift_ahead, from_carried);
+        let stats = particle_pass(
+            shared,
+            &law,
+            own,
+            states,
+            free_sums,
+            kick_after,
+            drift_ahead,
+            from_carried,
+        );
         free_passes += usize::from(carried);
         carried = kick_after && drift_ahead;
         *passed = true;
@@ -853,7 +862,7 @@ fn steps(
         macro_rules! finish {
             ($end:expr) => {{
                 if drifted {
-                    catch_up_free(shared, own, states, free, free_passes);
+                    catch_up_free(shared, own, states, free_sums, free_passes);
                     restore_full_step(shared, own, states);
                 }
                 return ($end, clock);
@@ -968,8 +977,8 @@ fn steps(
         if drifted {
             let moved = shared.slots.iter().map(|s| load_f64(&s.moved_sq)).fold(0.0, f64::max);
             if moved > 0.25 * skin * skin || team.list_stale {
-                catch_up_free(shared, own, states, free, free_passes);
-                publish_free(shared, own, states, free, carried);
+                catch_up_free(shared, own, states, free_sums, free_passes);
+                publish_free(shared, own, states, free_sums, carried);
                 prebuild(shared, me, times);
                 return (End::Rebuild, clock);
             }
