@@ -75,6 +75,15 @@ impl Kinematics {
         }
     }
 
+    /// Asks the cache for particle `i`'s words (72 bytes, so up to two
+    /// lines; see [`prefetch`]).
+    #[inline]
+    fn prefetch(&self, i: usize) {
+        let words = &self.words[i];
+        prefetch(&words[0]);
+        prefetch(&words[KINEMATIC_WORDS - 1]);
+    }
+
     #[inline]
     pub(super) fn position(&self, i: usize) -> [f64; 3] {
         self.get(i, 0)
@@ -111,6 +120,16 @@ impl Kinematics {
 #[repr(align(64))]
 #[derive(Default)]
 struct OutputLine([AtomicU64; 8]);
+
+/// A hint to the cache that `value`'s line will be read soon. Where the
+/// target has no such instruction (or no safe wrapper of it), nothing.
+#[inline(always)]
+fn prefetch<T>(value: &T) {
+    #[cfg(all(target_arch = "x86_64", target_feature = "sse"))]
+    safe_arch::prefetch_t0(value);
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "sse")))]
+    let _ = value;
+}
 
 /// The touching flag in a line's flags word.
 const TOUCHING_FLAG: u64 = 2;
@@ -181,6 +200,12 @@ impl PairRecords {
     #[inline]
     fn flags(&self, pair: usize) -> u64 {
         self.output[pair].0[7].load(RELAXED)
+    }
+
+    /// Asks the cache for the pair's output line (see [`prefetch`]).
+    #[inline]
+    fn prefetch_output(&self, pair: usize) {
+        prefetch(&self.output[pair]);
     }
 
     #[inline]
@@ -1108,7 +1133,12 @@ fn pair_pass(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, 
     // One loop over the rows' pairs, not a loop over rows and one over
     // each row's pairs: rows hold few pairs, and a short inner loop's exit
     // was a mispredicted branch a row.
-    for pair in list.offsets[rows.start]..list.offsets[rows.end] {
+    let pairs = list.offsets[rows.start]..list.offsets[rows.end];
+    for pair in pairs.clone() {
+        // The partner a few pairs on: partners lie ahead in slot order by
+        // up to a layer of cells, beyond L2 at N = 28000, and in no order
+        // the hardware prefetcher follows.
+        kin.prefetch(list.partners[(pair + PARTNER_PREFETCH_DISTANCE).min(pairs.end - 1)] as usize);
         let i = list.owners[pair] as usize;
         let xi = kin.position(i);
         let ri = team.radius[i];
@@ -1179,6 +1209,9 @@ fn pair_pass(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, 
     drain(shared, law, batch, &mut worst);
     worst
 }
+
+/// How many pairs ahead the pair pass asks for a partner's kinematics.
+const PARTNER_PREFETCH_DISTANCE: usize = 16;
 
 /// A touching pair waiting for its batch.
 #[derive(Clone, Copy, Default)]
@@ -1487,6 +1520,7 @@ fn particle_pass(
             stats.max_speed_sq = stats.max_speed_sq.max(sums.speed_sq[offset][c]);
             stats.moved_sq = stats.moved_sq.max(sums.moved_sq[offset][c]);
         } else {
+            prefetch_lines_ahead(team, start + len, range.end);
             gather_and_plate(shared, law, &mut plate, own, start, len, &mut chunk, state);
             let turns = turning(state, len);
             let props = Props::of(team, start, &mut padded);
@@ -1528,6 +1562,24 @@ fn particle_pass(
         }
     }
     stats
+}
+
+/// Asks the cache for each pair line that the next chunk's gather will
+/// read, from `start` (up to `end`). A gather reads its partners' lines
+/// in no order the hardware prefetcher follows, and once the lines
+/// outgrow L2 (N = 28000 on one thread) its first load of each was 29 %
+/// of the step loop's samples on the benchmark bed. A prefetch is a hint:
+/// it changes no value.
+#[inline]
+fn prefetch_lines_ahead(team: &Team<'_>, start: usize, end: usize) {
+    let list = team.list;
+    let stop = (start + CHUNK).min(end);
+    if start >= stop || list.gather_offsets.len() <= stop {
+        return;
+    }
+    for &entry in &list.gather[list.gather_offsets[start]..list.gather_offsets[stop]] {
+        team.pairs.prefetch_output((entry & !AS_PARTNER) as usize);
+    }
 }
 
 /// Advances a free chunk `steps` steps from its carried state, keeping
