@@ -451,6 +451,8 @@ pub struct Simulation {
     calm_steps: u64,
     chunks: usize,
     timing: StepTiming,
+    /// The common drift since the list was built (see [`team::ReferenceDrift`]).
+    reference_drift: team::ReferenceDrift,
 }
 
 /// Where a simulation's wall time went, for speed work and for the run's
@@ -651,6 +653,7 @@ impl Simulation {
             calm_steps: 0,
             chunks,
             timing: StepTiming::default(),
+            reference_drift: team::ReferenceDrift::default(),
         };
         let build = std::time::Instant::now();
         simulation.neighbours.rebuild(
@@ -660,6 +663,7 @@ impl Simulation {
             chunks,
         );
         simulation.timing.neighbour_build_s += build.elapsed().as_secs_f64();
+        simulation.reference_drift = team::ReferenceDrift::of(0, &simulation.particles.velocity);
         simulation.advance(team::Goal::Initial, None)?;
         Ok(simulation)
     }
@@ -676,7 +680,8 @@ impl Simulation {
     }
 
     /// One velocity-Verlet step: half kick and drift, the neighbour list if
-    /// a particle has moved half the skin, forces, half kick.
+    /// a particle has moved half the skin (less the drift they share, see
+    /// [`team::ReferenceDrift`]), forces, half kick.
     pub fn step(&mut self) -> Result<(), DemError> {
         self.advance(team::Goal::OneStep, None).map(|_| ())
     }
@@ -766,6 +771,7 @@ impl Simulation {
                 max_overlap_fraction: self.scene.run.max_overlap_fraction,
                 kinetic_budget_j: 2.0 * (self.constants.energy_budget_j + self.initial_kinetic_j),
                 list_stale: self.neighbours.reference.len() != n,
+                drift: self.reference_drift,
                 threads,
             };
             self.timing.segment_setup_s += setup.elapsed().as_secs_f64();
@@ -813,6 +819,9 @@ impl Simulation {
                         ),
                     }
                     self.timing.neighbour_build_s += build.elapsed().as_secs_f64();
+                    // A segment ends for a build after the drift of the
+                    // step after the last it counted.
+                    self.reference_drift = team::ReferenceDrift::of(self.steps + 1, &self.particles.velocity);
                     start = team::Start::Forces;
                 }
                 team::End::Done(status) => return Ok(status),

@@ -3,7 +3,9 @@
 //! Each pair record carries its contact's tangential history; a rebuild
 //! copies the history of every pair that survives (matched by (i, j),
 //! i < j), so a contact keeps its spring across rebuilds. The list is rebuilt
-//! when any particle has moved more than half the skin.
+//! when any particle has moved more than half the skin, less a drift that
+//! every particle is taken to share (see `team::ReferenceDrift`; the team
+//! decides), or a free particle comes within the plate's reach.
 //!
 //! The list works in the cell order of its build: slot `a` holds particle
 //! `order[a]`, so particles that are near in space are near in memory and
@@ -83,7 +85,9 @@ pub struct NeighbourList {
     /// Whether each slot holds a free particle: one with no pair in the
     /// list, further from the plate than the reach. Until the next build
     /// it can touch nothing and feel no van der Waals pull (it moves less
-    /// than half the skin), so its step needs nothing but its own state.
+    /// than half the skin relative to the others, and the team builds anew
+    /// when one comes within the plate's reach), so its step needs nothing
+    /// but its own state.
     pub free: Vec<bool>,
 }
 
@@ -111,7 +115,8 @@ pub struct Geometry {
 }
 
 impl NeighbourList {
-    /// Whether any particle has moved more than `skin / 2` since the build.
+    /// Whether any particle has moved more than `skin / 2` since the build
+    /// (the plain test, without the common drift the team takes out).
     pub fn needs_rebuild(&self, positions: &[[f64; 3]], geometry: &Geometry, skin: f64) -> bool {
         if self.reference.len() != positions.len() {
             return true;

@@ -575,7 +575,8 @@ fn prebuild(shared: &Shared<'_>, me: usize, times: &mut PhaseTimes) {
 /// How a segment ended.
 #[derive(Debug, Clone, PartialEq)]
 pub(super) enum End {
-    /// A particle moved half the skin: rebuild and go on from the forces.
+    /// A particle moved half the skin (less the common drift), or a free one
+    /// came within the plate's reach: rebuild and go on from the forces.
     Rebuild,
     /// The goal is reached (with the run's status for `Goal::Run`).
     Done(Option<RunStatus>),
@@ -583,6 +584,59 @@ pub(super) enum End {
     EnergyBudget { step: u64, kinetic_j: f64, budget_j: f64 },
     /// Any other instability.
     Failed(DemError),
+}
+
+/// A drift along y that every particle is taken to share since the list
+/// was built, taken out of their displacements before the test against
+/// half the skin. The test is there to keep every pair that can interact
+/// before the next build on the list: two particles' distance changes by
+/// at most the sum of their displacements, and it changes by just as
+/// little when the same vector is taken out of both, so any common drift
+/// keeps the test sound (pairs are listed by the positions at the build).
+/// A field drives the whole cloud towards the plate, and the plain test
+/// rebuilt the list every few dozen steps of a fall for motion that
+/// changes no distance. Taken out: the mid-range of the particles' y
+/// velocities at the build, times the time since (so a bed at rest and a
+/// cloud falling at v each keep v/2 of their own; a cloud alone, only what
+/// its particles do not share).
+///
+/// The plate is not a particle: a free particle (see
+/// [`NeighbourList::free`]) skips the plate because it was out of the
+/// plate's reach at the build, which the common drift does not preserve,
+/// so a free chunk's lanes also ask for a build as soon as one comes
+/// within the plate's reach. No force depends on when the list is built
+/// (pairs apart add zeros), so a run's particles keep their bits.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub(super) struct ReferenceDrift {
+    /// Drifts (one a step) the positions had had when the list was built.
+    pub drifts: u64,
+    /// The common velocity along y [m/s].
+    pub velocity_y_m_per_s: f64,
+}
+
+impl ReferenceDrift {
+    /// The mid-range of the particles' y velocities, for a list built at
+    /// `drifts`.
+    pub(super) fn of(drifts: u64, velocity: &[[f64; 3]]) -> ReferenceDrift {
+        let (low, high) = velocity.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v[1]), hi.max(v[1]))
+        });
+        let velocity_y_m_per_s = if low.is_finite() && high.is_finite() {
+            0.5 * (low + high)
+        } else {
+            0.0
+        };
+        ReferenceDrift {
+            drifts,
+            velocity_y_m_per_s,
+        }
+    }
+
+    /// The common shift along y of positions after `drifts` drifts [m].
+    #[inline]
+    fn shift_y(&self, drifts: u64, dt: f64) -> f64 {
+        drifts.saturating_sub(self.drifts) as f64 * dt * self.velocity_y_m_per_s
+    }
 }
 
 /// Everything the workers share for one segment.
@@ -604,6 +658,8 @@ pub(super) struct Team<'a> {
     pub kinetic_budget_j: f64,
     /// Whether the list is stale whatever the displacements (new particles).
     pub list_stale: bool,
+    /// The common drift the displacement test takes out (see [`ReferenceDrift`]).
+    pub drift: ReferenceDrift,
     pub threads: usize,
 }
 
@@ -800,11 +856,13 @@ fn steps(
     let mut mark = std::time::Instant::now();
     // Whether the free chunks hold the next state (see `ChunkState::carried`).
     let mut carried = false;
-    // Passes from the carried state so far (see `FreeSums`).
+    // Passes from the carried state so far (see `FreeSums`), and the
+    // drifts of the first state of the free chunks' current block.
     let mut free_passes = 0;
+    let mut block_drifts = 0;
     loop {
         if at == Start::Drift {
-            let moved = kick_and_drift(shared, own);
+            let moved = kick_and_drift(shared, own, clock.steps + 1);
             store_f64(&shared.slots[me].moved_sq, moved);
             times.particle_ns += lap(&mut mark);
             shared.barrier.wait();
@@ -849,7 +907,7 @@ fn steps(
         );
         let particle = number(team, particle);
         if let Err(e) = check_overlap(team, clock.steps, ratio, particle) {
-            catch_up_free(shared, own, states, free_sums, free_passes);
+            catch_up_free(shared, own, states, free_sums, free_passes, block_drifts);
             publish_free(shared, own, states, free_sums, carried);
             return (End::Failed(e), clock);
         }
@@ -857,6 +915,12 @@ fn steps(
         // Gather, plate, field, second half kick.
         let kick_after = !matches!(goal, Goal::Initial);
         let from_carried = carried.then_some(free_passes);
+        // The drift ahead gives the positions of step n + 2 (the clock
+        // counts step n + 1 after this pass).
+        let drifts_ahead = clock.steps + 2;
+        if carried && free_passes.is_multiple_of(FREE_BLOCK) {
+            block_drifts = drifts_ahead;
+        }
         let stats = particle_pass(
             shared,
             &law,
@@ -866,6 +930,7 @@ fn steps(
             kick_after,
             drift_ahead,
             from_carried,
+            drifts_ahead,
         );
         free_passes += usize::from(carried);
         carried = kick_after && drift_ahead;
@@ -887,7 +952,7 @@ fn steps(
         macro_rules! finish {
             ($end:expr) => {{
                 if drifted {
-                    catch_up_free(shared, own, states, free_sums, free_passes);
+                    catch_up_free(shared, own, states, free_sums, free_passes, block_drifts);
                     restore_full_step(shared, own, states);
                 }
                 return ($end, clock);
@@ -1002,7 +1067,7 @@ fn steps(
         if drifted {
             let moved = shared.slots.iter().map(|s| load_f64(&s.moved_sq)).fold(0.0, f64::max);
             if moved > 0.25 * skin * skin || team.list_stale {
-                catch_up_free(shared, own, states, free_sums, free_passes);
+                catch_up_free(shared, own, states, free_sums, free_passes, block_drifts);
                 publish_free(shared, own, states, free_sums, carried);
                 prebuild(shared, me, times);
                 return (End::Rebuild, clock);
@@ -1052,8 +1117,9 @@ fn check_overlap(team: &Team<'_>, step: u64, ratio: f64, particle: usize) -> Res
 
 /// The first half kick and the drift of the worker's particles; returns
 /// their largest squared displacement since the list was built.
-fn kick_and_drift(shared: &Shared<'_>, own: &mut Own<'_>) -> f64 {
+fn kick_and_drift(shared: &Shared<'_>, own: &mut Own<'_>, drifts: u64) -> f64 {
     let team = &shared.team;
+    let shift_y = team.drift.shift_y(drifts, team.constants.dt_s);
     let dt = team.constants.dt_s;
     let half = 0.5 * dt;
     let kin = team.kinematics;
@@ -1071,7 +1137,7 @@ fn kick_and_drift(shared: &Shared<'_>, own: &mut Own<'_>) -> f64 {
             own.rolling[k],
             half,
         );
-        moved = moved.max(drift(team, i, kin.position(i), v, w));
+        moved = moved.max(drift(team, i, kin.position(i), v, w, shift_y));
     }
     moved
 }
@@ -1080,7 +1146,7 @@ fn kick_and_drift(shared: &Shared<'_>, own: &mut Own<'_>) -> f64 {
 /// and stores position, velocity and spin; returns its squared displacement
 /// since the list was built (zero for a particle the list does not know).
 #[inline]
-fn drift(team: &Team<'_>, i: usize, x: [f64; 3], v: [f64; 3], w: [f64; 3]) -> f64 {
+fn drift(team: &Team<'_>, i: usize, x: [f64; 3], v: [f64; 3], w: [f64; 3], shift_y: f64) -> f64 {
     let (sx, sz) = (team.constants.side_x_m, team.constants.side_z_m);
     let x = drifted(x, v, team.constants.dt_s, sx, sz);
     let kin = team.kinematics;
@@ -1090,7 +1156,7 @@ fn drift(team: &Team<'_>, i: usize, x: [f64; 3], v: [f64; 3], w: [f64; 3]) -> f6
     team.list
         .reference
         .get(i)
-        .map_or(0.0, |&r| displacement_sq(x, r, sx, sz))
+        .map_or(0.0, |&r| displacement_sq(x, r, shift_y, sx, sz))
 }
 
 /// `x` moved over `dt` at velocity `v`, wrapped back into the periodic box
@@ -1104,11 +1170,12 @@ fn drifted(x: [f64; 3], v: [f64; 3], dt: f64, side_x: f64, side_z: f64) -> [f64;
     ]
 }
 
-/// The squared periodic distance from where the list was built to `x`.
+/// The squared periodic distance from where the list was built to `x`,
+/// less the common shift `shift_y` along y (see [`ReferenceDrift`]).
 #[inline(always)]
-fn displacement_sq(x: [f64; 3], reference: [f64; 3], side_x: f64, side_z: f64) -> f64 {
+fn displacement_sq(x: [f64; 3], reference: [f64; 3], shift_y: f64, side_x: f64, side_z: f64) -> f64 {
     let dx = periodic(x[0] - reference[0], side_x);
-    let dy = x[1] - reference[1];
+    let dy = (x[1] - reference[1]) - shift_y;
     let dz = periodic(x[2] - reference[2], side_z);
     dx * dx + dy * dy + dz * dz
 }
@@ -1468,6 +1535,7 @@ fn particle_pass(
     kick_after: bool,
     drift_ahead: bool,
     carried: Option<usize>,
+    drifts_ahead: u64,
 ) -> ParticleStats {
     let team = &shared.team;
     let mut stats = ParticleStats {
@@ -1480,7 +1548,7 @@ fn particle_pass(
     let mut chunk = Chunk::default();
     let mut plate = PlateBatch::default();
     let mut padded = PaddedProps::default();
-    let lanes = Lanes::of(team);
+    let lanes = Lanes::of(team, drifts_ahead);
     let range = own.range.clone();
     let mut start = range.start;
     let mut group_kinetic = 0.0;
@@ -1501,7 +1569,7 @@ fn particle_pass(
                 state.block_start = state.carried;
                 advance_free(
                     team,
-                    &lanes,
+                    drifts_ahead,
                     (c, start, len),
                     &mut chunk,
                     state,
@@ -1588,7 +1656,7 @@ fn prefetch_lines_ahead(team: &Team<'_>, start: usize, end: usize) {
 #[allow(clippy::too_many_arguments)]
 fn advance_free(
     team: &Team<'_>,
-    lanes: &Lanes,
+    first_drifts: u64,
     (c, start, len): (usize, usize, usize),
     chunk: &mut Chunk,
     state: &mut ChunkState,
@@ -1601,6 +1669,7 @@ fn advance_free(
     let props = Props::of(team, start, padded);
     for step in 0..steps {
         free_chunk(team, len, chunk, state);
+        let lanes = Lanes::of(team, first_drifts + step as u64);
         lanes.advance(true, true, turns, true, chunk, state, &props);
         // Over the chunk's own lanes, as the pass's running maxima (the
         // maximum of speeds, NaN aside, does not depend on the order).
@@ -1617,8 +1686,16 @@ fn advance_free(
 /// Brings the worker's free chunks back from the steps they took ahead to
 /// the step of their `passes`-th pass from the carried state (counted from
 /// one in the segment), where the segment ends: from the state at the
-/// block's start, the same steps again.
-fn catch_up_free(shared: &Shared<'_>, own: &Own<'_>, states: &mut [ChunkState], sums: &mut FreeSums, passes: usize) {
+/// block's start (whose positions had had `block_drifts` drifts), the same
+/// steps again.
+fn catch_up_free(
+    shared: &Shared<'_>,
+    own: &Own<'_>,
+    states: &mut [ChunkState],
+    sums: &mut FreeSums,
+    passes: usize,
+    block_drifts: u64,
+) {
     let Some(last) = passes.checked_sub(1) else {
         return;
     };
@@ -1627,7 +1704,6 @@ fn catch_up_free(shared: &Shared<'_>, own: &Own<'_>, states: &mut [ChunkState], 
         return;
     }
     let team = &shared.team;
-    let lanes = Lanes::of(team);
     let mut chunk = Chunk::default();
     let mut padded = PaddedProps::default();
     let range = own.range.clone();
@@ -1637,7 +1713,7 @@ fn catch_up_free(shared: &Shared<'_>, own: &Own<'_>, states: &mut [ChunkState], 
             state.carried = state.block_start;
             advance_free(
                 team,
-                &lanes,
+                block_drifts,
                 (c, start, len),
                 &mut chunk,
                 state,
@@ -1981,6 +2057,11 @@ struct Lanes {
     side_x: f64,
     side_z: f64,
     image_force: bool,
+    /// The common shift of the positions the pass drifts to (see
+    /// [`ReferenceDrift`]) [m].
+    shift_y: f64,
+    /// The plate's reach: van der Waals cut-off, or contact (zero) [m].
+    plate_reach: f64,
 }
 
 /// Whether any of the chunk's first `len` particles can change its spin
@@ -2007,12 +2088,17 @@ fn turning(s: &ChunkState, len: usize) -> bool {
 }
 
 impl Lanes {
-    fn of(team: &Team<'_>) -> Lanes {
+    /// The lanes' constants for a pass that drifts the positions to their
+    /// `drifts`-th drift.
+    fn of(team: &Team<'_>, drifts: u64) -> Lanes {
+        let dt = team.constants.dt_s;
         Lanes {
-            dt: team.constants.dt_s,
+            dt,
             side_x: team.constants.side_x_m,
             side_z: team.constants.side_z_m,
             image_force: team.field.image_force,
+            shift_y: team.drift.shift_y(drifts, dt),
+            plate_reach: team.constants.vdw_cutoff_m.max(0.0),
         }
     }
 
@@ -2139,7 +2225,14 @@ impl Lanes {
             if AHEAD {
                 kick_lane(&mut v, &mut w);
                 let x = drifted(position, v, self.dt, self.side_x, self.side_z);
-                c.moved_sq[lane] = displacement_sq(x, reference[lane], self.side_x, self.side_z);
+                let moved_sq = displacement_sq(x, reference[lane], self.shift_y, self.side_x, self.side_z);
+                // A free lane within the plate's reach asks for a build,
+                // whatever it moved (see `ReferenceDrift`).
+                c.moved_sq[lane] = if FREE && x[1] - radius[lane] < self.plate_reach {
+                    f64::INFINITY
+                } else {
+                    moved_sq
+                };
                 let next = if FREE { &mut s.carried } else { &mut c.next };
                 for d in 0..3 {
                     next[0][d][lane] = x[d];

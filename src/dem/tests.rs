@@ -991,3 +991,126 @@ fn field_shapes_follow_table_4_2() {
     spec.floor_fraction = 0.1;
     assert!((local_field(&spec, side, side, 0.5, 0.95) - 1e5).abs() < 1e-3);
 }
+
+/// A cloud that falls together does not move one particle relative to
+/// another, so the list's test, which takes out the drift the particles
+/// share (`team::ReferenceDrift`), keeps the list: sixteen spheres, one
+/// chunk of free particles far apart, thrown at the plate at one speed
+/// from 20 R. The plain test (half the skin of absolute travel) would
+/// build it once for each half skin fallen; this one builds it a few
+/// times, when the cloud comes within the plate's reach and as the
+/// impacts part the particles' velocities. And the plate is still met:
+/// each sphere rebounds with the configured restitution (within 2 %) and
+/// none passes through it.
+#[test]
+fn a_cloud_falling_together_keeps_its_list_and_still_meets_the_plate() {
+    let mut scene = bare_scene();
+    scene.material.restitution = 0.5;
+    scene.run.time_step_fraction = 0.02;
+    let side = scene.box_side_m();
+    let speed = 0.2;
+    let height = 20.0 * R;
+    let positions: Vec<[f64; 3]> = (0..16)
+        .map(|k| {
+            [
+                (k % 4) as f64 * 0.25 * side + 0.1 * side,
+                height,
+                (k / 4) as f64 * 0.25 * side + 0.1 * side,
+            ]
+        })
+        .collect();
+    let n = positions.len();
+    let mut sim = Simulation::from_arrangement(scene, positions, vec![R; n]).unwrap();
+    sim.particles.velocity = vec![[0.0, -speed, 0.0]; n];
+    let builds_before = sim.neighbours.builds;
+    // The fall, the impact (a few Hertz times) and some way back up.
+    let fall_time = (height - R) / speed;
+    let steps = (1.3 * fall_time / sim.dt()) as u64;
+    let cancel = AtomicBool::new(false);
+    let status = sim
+        .run(Some(steps), 1000, &cancel, &mut |_| {}, &mut Vec::new())
+        .unwrap();
+    assert_eq!(status, RunStatus::StepsDone);
+    for (p, v) in sim.particles.position.iter().zip(&sim.particles.velocity) {
+        assert!(p[1] > R, "above the plate: {:e} m", p[1]);
+        let e = v[1] / speed;
+        assert!((e - 0.5).abs() < 0.02 * 0.5, "rebound over impact speed {e}");
+    }
+    let plain = (height - R) / (0.5 * sim.constants.skin_m);
+    let builds = sim.neighbours.builds - builds_before;
+    assert!(
+        (builds as f64) < 0.1 * plain,
+        "{builds} builds, where the plain test needs {plain:.0}"
+    );
+}
+
+/// Two spheres meeting head on while both are carried along y at 1 m/s,
+/// ten times their closing speed, far above the plate: the contact sees
+/// only their relative motion, so they rebound with the configured
+/// restitution (within 2 %), as without the common motion; and the list,
+/// which takes that motion out, is built a few times where the plain test
+/// would build it once for each half skin travelled. Stepped one step at a
+/// time (no drift ahead, no free chunks: the other path of the test).
+#[test]
+fn a_collision_carried_by_a_common_motion_keeps_its_list_and_its_restitution() {
+    let mut scene = bare_scene();
+    scene.material.restitution = 0.5;
+    let mid = 0.5 * scene.box_side_m();
+    let gap = 0.05 * R;
+    let (closing, carried) = (0.1, 1.0);
+    let positions = vec![[mid - R - gap, 1.0, mid], [mid + R + gap, 1.0, mid]];
+    let mut sim = Simulation::from_arrangement(scene, positions, vec![R, R]).unwrap();
+    sim.particles.velocity = vec![[0.5 * closing, -carried, 0.0], [-0.5 * closing, -carried, 0.0]];
+    let builds_before = sim.neighbours.builds;
+    let start_y = sim.particles.position[0][1];
+    let (mut touched, mut parted) = (false, false);
+    for _ in 0..2_000_000 {
+        sim.step().unwrap();
+        touched |= sim.particles.contacts[0] > 0;
+        if touched && sim.particles.contacts[0] == 0 {
+            parted = true;
+            break;
+        }
+    }
+    assert!(touched && parted, "they met and parted");
+    let v = &sim.particles.velocity;
+    let e = (v[1][0] - v[0][0]) / closing;
+    assert!((e - 0.5).abs() < 0.02 * 0.5, "restitution {e}");
+    let travelled = start_y - sim.particles.position[0][1];
+    let plain = travelled / (0.5 * sim.constants.skin_m);
+    let builds = sim.neighbours.builds - builds_before;
+    assert!(plain > 10.0, "the common motion carried them {travelled:e} m");
+    assert!(
+        (builds as f64) < 0.25 * plain,
+        "{builds} builds, where the plain test needs {plain:.0}"
+    );
+}
+
+/// No force depends on when the list is built: a pair listed but apart
+/// adds zeros, and every pair that can interact is listed whatever the
+/// skin. So the same cohesive run with a skin four times the default's,
+/// which builds its list far less often, leaves every particle with the
+/// same bits.
+#[test]
+fn when_the_list_is_built_changes_no_particle_bits() {
+    let outcome = |skin_fraction: f64| {
+        let mut scene = DemScene::default();
+        scene.particles = 300;
+        scene.field.field_v_per_m = 1e6;
+        scene.run.skin_fraction = skin_fraction;
+        let mut sim = Simulation::new(scene).unwrap();
+        let cancel = AtomicBool::new(false);
+        sim.run(Some(4000), 1000, &cancel, &mut |_| {}, &mut Vec::new())
+            .unwrap();
+        let bits = |a: &[[f64; 3]]| a.iter().flat_map(|v| v.map(f64::to_bits)).collect::<Vec<u64>>();
+        (
+            bits(&sim.particles.position),
+            bits(&sim.particles.velocity),
+            sim.neighbours.builds,
+        )
+    };
+    let (x1, v1, builds1) = outcome(0.1);
+    let (x4, v4, builds4) = outcome(0.4);
+    assert!(builds4 < builds1, "{builds4} builds against {builds1}");
+    assert!(x1 == x4 && v1 == v4, "the bits differ");
+}
