@@ -43,13 +43,19 @@ dustcake_rate() { # phase hamaker
   awk -F' = ' '/^particle_steps_per_second/ {print $2}' "$dir/run.toml"; rm -rf "$dir"
 }
 liggghts_rate() { bash "$BENCH/run.sh" "$1" "$THREADS" | awk '{print $1}'; }
+# CPU time the hypervisor gave to others while our vCPUs wanted it (steal, all
+# vCPUs, in seconds): a shared host can take half of each core for an hour,
+# and spinning workers (dustcake's barriers, MPI's polling) then wait on a
+# descheduled peer. Each repeat's line shows what it lost.
+steal_s() { awk '/^cpu / {printf "%.1f", $9 / 100}' /proc/stat; }
 
 for phase in fall bed; do
   ratios=()
   for r in $(seq "$REPEATS"); do
-    d=$(dustcake_rate "$phase" 0); l=$(liggghts_rate "$phase")
+    s0=$(steal_s); d=$(dustcake_rate "$phase" 0); s1=$(steal_s); l=$(liggghts_rate "$phase"); s2=$(steal_s)
     ratios+=("$(awk -v d="$d" -v l="$l" 'BEGIN {print d / l}')")
-    printf "%-4s N=%-5s repeat %s: dustcake %.3e, LIGGGHTS %.3e particle-steps/s (%s thread/rank)\n" "$phase" "$N" "$r" "$d" "$l" "$THREADS"
+    printf "%-4s N=%-5s repeat %s: dustcake %.3e, LIGGGHTS %.3e particle-steps/s (%s thread/rank; steal %.1f s, %.1f s)\n" \
+      "$phase" "$N" "$r" "$d" "$l" "$THREADS" "$(awk -v a="$s0" -v b="$s1" 'BEGIN {print b - a}')" "$(awk -v a="$s1" -v b="$s2" 'BEGIN {print b - a}')"
   done
   median=$(printf "%s\n" "${ratios[@]}" | sort -g | awk '{a[NR]=$1} END {print (NR % 2) ? a[(NR+1)/2] : (a[NR/2] + a[NR/2+1]) / 2}')
   echo "$phase N=$N: median dustcake/LIGGGHTS = $median (goal >= 2)"
