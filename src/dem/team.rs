@@ -1119,8 +1119,8 @@ fn check_overlap(team: &Team<'_>, step: u64, ratio: f64, particle: usize) -> Res
 /// their largest squared displacement since the list was built.
 fn kick_and_drift(shared: &Shared<'_>, own: &mut Own<'_>, drifts: u64) -> f64 {
     let team = &shared.team;
-    let shift_y = team.drift.shift_y(drifts, team.constants.dt_s);
     let dt = team.constants.dt_s;
+    let shift_y = team.drift.shift_y(drifts, dt);
     let half = 0.5 * dt;
     let kin = team.kinematics;
     let mut moved = 0.0f64;
