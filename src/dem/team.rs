@@ -711,6 +711,9 @@ struct Shared<'a> {
     /// Each group's kinetic energy, summed over the groups in slot order by
     /// every worker (so the total does not depend on the split).
     group_kinetic: Vec<AtomicU64>,
+    /// Each chunk's last pair pass with a pair that exerts a force on one
+    /// of its particles (see [`Batch::pass`]).
+    chunk_pass: Vec<AtomicU64>,
 }
 
 /// Runs one segment on `team.threads` workers (the calling thread is
@@ -731,6 +734,7 @@ pub(super) fn run_segment(
     let ranges: Vec<Range<usize>> = owns.iter().map(|own| own.range.clone()).collect();
     debug_assert!(ranges.iter().all(|r| r.start.is_multiple_of(GROUP)));
     let groups = team.radius.len().div_ceil(GROUP);
+    let chunks = team.radius.len().div_ceil(CHUNK);
     let shared = Shared {
         team,
         barrier: SpinBarrier::new(threads),
@@ -742,6 +746,7 @@ pub(super) fn run_segment(
         prebuild,
         tangent_ratio,
         group_kinetic: (0..groups).map(|_| AtomicU64::new(0)).collect(),
+        chunk_pass: (0..chunks).map(|_| AtomicU64::new(0)).collect(),
     };
     let mut owns = owns.into_iter();
     let Some(first) = owns.next() else {
@@ -877,6 +882,7 @@ fn steps(
         let mut drifted = false;
 
         // Pair forces: the worker's own blocks of rows, then any left.
+        batch.pass += 1;
         let workers = shared.ranges.len();
         for owner in (0..workers).map(|k| (me + k) % workers) {
             let range = &shared.ranges[owner];
@@ -931,6 +937,7 @@ fn steps(
             drift_ahead,
             from_carried,
             drifts_ahead,
+            batch.pass,
         );
         free_passes += usize::from(carried);
         carried = kick_after && drift_ahead;
@@ -1245,6 +1252,8 @@ fn pair_pass(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, 
         if material.hamaker_j > 0.0 {
             let mut force_on_i = [0.0; 3];
             if within_reach && !touching && gap < constants.vdw_cutoff_m {
+                shared.chunk_pass[i / CHUNK].store(batch.pass, RELAXED);
+                shared.chunk_pass[j / CHUNK].store(batch.pass, RELAXED);
                 let normal = scale(d, 1.0 / distance);
                 let attraction =
                     forces::vdw_spheres(material.hamaker_j, ri, rj, gap.max(material.minimum_separation_m));
@@ -1299,6 +1308,17 @@ struct Pending {
 struct Batch {
     pending: [Pending; lanes::LANES],
     len: usize,
+    /// The pair passes of the segment so far, this one included: every
+    /// worker counts the same. A pair that exerts a force (touching, or
+    /// within van der Waals range) writes it to its two particles' chunks
+    /// in [`Shared::chunk_pass`], and a chunk that does not find it there
+    /// gathers nothing: every line of its particles' pairs is then zeros
+    /// (see [`PairRecords::output`]), whose sum is the +0 it starts from.
+    /// In a falling cloud most particles with listed pairs have none that
+    /// touch (97 % of the gathering chunk-steps of the benchmark fall at
+    /// N = 28000, half at N = 3500), and their gather read a line of
+    /// zeros for each, scattered.
+    pass: u64,
     input: lanes::ContactInputs,
     output: lanes::ContactOutputs,
 }
@@ -1366,6 +1386,8 @@ fn drain(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, wors
         }
         sub(&mut force_on_i, scale(normal, normal_force));
         add(&mut force_on_i, tangential);
+        shared.chunk_pass[p.i / CHUNK].store(batch.pass, RELAXED);
+        shared.chunk_pass[p.j / CHUNK].store(batch.pass, RELAXED);
         records.set_output(
             p.pair,
             &PairOutput {
@@ -1536,6 +1558,7 @@ fn particle_pass(
     drift_ahead: bool,
     carried: Option<usize>,
     drifts_ahead: u64,
+    pass: u64,
 ) -> ParticleStats {
     let team = &shared.team;
     let mut stats = ParticleStats {
@@ -1588,8 +1611,17 @@ fn particle_pass(
             stats.max_speed_sq = stats.max_speed_sq.max(sums.speed_sq[offset][c]);
             stats.moved_sq = stats.moved_sq.max(sums.moved_sq[offset][c]);
         } else {
-            prefetch_lines_ahead(team, start + len, range.end);
-            gather_and_plate(shared, law, &mut plate, own, start, len, &mut chunk, state);
+            let gathers = |first: usize| {
+                shared
+                    .chunk_pass
+                    .get(first / CHUNK)
+                    .is_some_and(|p| p.load(RELAXED) == pass)
+            };
+            if gathers(start + len) {
+                prefetch_lines_ahead(team, start + len, range.end);
+            }
+            let gather = gathers(start);
+            gather_and_plate(shared, law, &mut plate, own, (start, len, gather), &mut chunk, state);
             let turns = turning(state, len);
             let props = Props::of(team, start, &mut padded);
             lanes.advance(kick_after, drift_ahead, turns, false, &mut chunk, state, &props);
@@ -1790,16 +1822,17 @@ fn publish_free(shared: &Shared<'_>, own: &Own<'_>, states: &[ChunkState], sums:
 }
 
 /// The chunk's particles from `start`, one by one: their state, their pair
-/// forces gathered in pair order, and the plate (van der Waals and
-/// contact). Lanes past `len` keep stale values, computed on and ignored.
+/// forces gathered in pair order (unless `gather` is false: no pair exerts
+/// anything on the chunk this step, see [`Batch::pass`]), and the plate
+/// (van der Waals and contact). Lanes past `len` keep stale values,
+/// computed on and ignored.
 #[allow(clippy::too_many_arguments)]
 fn gather_and_plate(
     shared: &Shared<'_>,
     law: &lanes::LawConstants,
     plate: &mut PlateBatch,
     own: &mut Own<'_>,
-    start: usize,
-    len: usize,
+    (start, len, gather): (usize, usize, bool),
     c: &mut Chunk,
     s: &mut ChunkState,
 ) {
@@ -1825,7 +1858,12 @@ fn gather_and_plate(
         // skipping them was a mispredicted branch. A pair gathered as
         // partner gives minus its force: adding the force times -1 is
         // subtracting it, bit for bit (IEEE 754 defines a - b as a + (-b)).
-        for &entry in &list.gather[list.gather_offsets[i]..list.gather_offsets[i + 1]] {
+        let entries = if gather {
+            list.gather_offsets[i]..list.gather_offsets[i + 1]
+        } else {
+            0..0
+        };
+        for &entry in &list.gather[entries] {
             let out = records.output((entry & !AS_PARTNER) as usize);
             let sign = if entry & AS_PARTNER != 0 { -1.0 } else { 1.0 };
             add(&mut total_f, scale(out.force_i, sign));

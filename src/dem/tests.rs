@@ -1114,3 +1114,64 @@ fn when_the_list_is_built_changes_no_particle_bits() {
     assert!(builds4 < builds1, "{builds4} builds against {builds1}");
     assert!(x1 == x4 && v1 == v4, "the bits differ");
 }
+
+#[test]
+fn a_collision_between_chunks_reaches_both_spheres_and_its_restitution() {
+    // The particle pass skips the pair lines of a chunk that no pair
+    // pushed or pulled this step (they are all zeros). Two spheres that
+    // meet across the periodic z side sit at the two ends of the cell
+    // order (z slab first), with 24 still spectators in the slabs between
+    // them, so they land in different chunks: each must still feel the
+    // contact, and the pair rebound at the configured restitution 0.5
+    // (within 2 %) as a pair alone does.
+    let scene = bare_scene();
+    let side = scene.box_side_m();
+    let gap = 0.05 * R;
+    let mut positions = vec![[0.5 * side, 1.0, R + gap], [0.5 * side, 1.0, side - R - gap]];
+    for ix in 0..6 {
+        for iz in 0..4 {
+            positions.push([
+                (1.25 + 2.5 * ix as f64) * 2.0 * R,
+                1.0,
+                (3.0 + 2.5 * iz as f64) * 2.0 * R,
+            ]);
+        }
+    }
+    let radii = vec![R; positions.len()];
+    let mut sim = Simulation::from_arrangement(scene, positions, radii).unwrap();
+    let speed = 0.1;
+    sim.particles.velocity[0] = [0.0, 0.0, -0.5 * speed];
+    sim.particles.velocity[1] = [0.0, 0.0, 0.5 * speed];
+    sim.step().unwrap();
+    let rank = &sim.neighbours.rank;
+    assert_ne!(
+        rank[0] as usize / 16,
+        rank[1] as usize / 16,
+        "the pair spans two chunks"
+    );
+    let (mut touched, mut parted) = (false, false);
+    for _ in 0..200_000 {
+        sim.step().unwrap();
+        let (a, b) = (sim.particles.contacts[0], sim.particles.contacts[1]);
+        assert_eq!(a, b, "both spheres count the contact");
+        touched |= a > 0;
+        if touched && a == 0 {
+            parted = true;
+            break;
+        }
+    }
+    assert!(touched && parted, "they met and parted");
+    let v = &sim.particles.velocity;
+    let rebound = v[0][2] - v[1][2];
+    assert!(
+        (rebound / speed - 0.5).abs() < 0.02 * 0.5,
+        "restitution {}",
+        rebound / speed
+    );
+    assert!(
+        (v[0][2] + v[1][2]).abs() < 1e-9 * speed,
+        "momentum is shared: {} and {}",
+        v[0][2],
+        v[1][2]
+    );
+}
