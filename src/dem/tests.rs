@@ -1175,3 +1175,46 @@ fn a_collision_between_chunks_reaches_both_spheres_and_its_restitution() {
         v[1][2]
     );
 }
+
+/// Two spheres closing head on from a gap of 0.16 R, within the list's
+/// skin, at a speed that closes it in 200.5 steps. Ballistic before the
+/// impact (the field's pull over the run is below 1e-12 of the gap), they
+/// touch first at step 201: a run must find the contact then, and end the
+/// impact with the bits of stepping one step at a time. (A run that
+/// passes over a pair apart until the particles may have moved far enough
+/// to touch, as `data/bench/pair-skip.patch` does, meets its tightest case
+/// here: head on, each sphere moves at exactly that bound, so a look one
+/// step late misses the impact.)
+#[test]
+fn a_pair_apart_is_looked_at_again_in_time_for_its_impact() {
+    let mut scene = bare_scene();
+    scene.material.restitution = 0.5;
+    let mid = 0.5 * scene.box_side_m();
+    let gap = 0.16 * R;
+    let positions = vec![[mid - R - 0.5 * gap, 1.0, mid], [mid + R + 0.5 * gap, 1.0, mid]];
+    let fresh = || {
+        let mut sim = Simulation::from_arrangement(scene.clone(), positions.clone(), vec![R, R]).unwrap();
+        assert!(gap < sim.constants.skin_m, "the pair is listed");
+        let closing = gap / (200.5 * sim.dt());
+        sim.particles.velocity = vec![[0.5 * closing, 0.0, 0.0], [-0.5 * closing, 0.0, 0.0]];
+        sim
+    };
+    let run = |steps: u64| {
+        let mut sim = fresh();
+        let status = sim
+            .run(Some(steps), 1000, &AtomicBool::new(false), &mut |_| {}, &mut Vec::new())
+            .unwrap();
+        assert_eq!(status, RunStatus::StepsDone);
+        sim
+    };
+    assert_eq!(run(200).particles.contacts[0], 0, "apart after 200 steps");
+    assert_eq!(run(201).particles.contacts[0], 1, "touching after 201");
+    let ran = run(260);
+    let mut stepped = fresh();
+    for _ in 0..260 {
+        stepped.step().unwrap();
+    }
+    assert_eq!(stepped.particles.contacts[0], 1, "still touching at 260");
+    assert_eq!(bits(&ran.particles.position), bits(&stepped.particles.position));
+    assert_eq!(bits(&ran.particles.velocity), bits(&stepped.particles.velocity));
+}
