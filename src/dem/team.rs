@@ -1252,8 +1252,7 @@ fn pair_pass(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, 
         if material.hamaker_j > 0.0 {
             let mut force_on_i = [0.0; 3];
             if within_reach && !touching && gap < constants.vdw_cutoff_m {
-                shared.chunk_pass[i / CHUNK].store(batch.pass, RELAXED);
-                shared.chunk_pass[j / CHUNK].store(batch.pass, RELAXED);
+                mark_pushed(shared, i, j, batch.pass);
                 let normal = scale(d, 1.0 / distance);
                 let attraction =
                     forces::vdw_spheres(material.hamaker_j, ri, rj, gap.max(material.minimum_separation_m));
@@ -1284,6 +1283,14 @@ fn pair_pass(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, 
     }
     drain(shared, law, batch, &mut worst);
     worst
+}
+
+/// Marks the chunks of slots `i` and `j`, a pair that exerts a force, as
+/// pushed or pulled at `pass` (see [`Batch::pass`]).
+#[inline(always)]
+fn mark_pushed(shared: &Shared<'_>, i: usize, j: usize, pass: u64) {
+    shared.chunk_pass[i / CHUNK].store(pass, RELAXED);
+    shared.chunk_pass[j / CHUNK].store(pass, RELAXED);
 }
 
 /// How many pairs ahead the pair pass asks for a partner's kinematics.
@@ -1386,8 +1393,7 @@ fn drain(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, wors
         }
         sub(&mut force_on_i, scale(normal, normal_force));
         add(&mut force_on_i, tangential);
-        shared.chunk_pass[p.i / CHUNK].store(batch.pass, RELAXED);
-        shared.chunk_pass[p.j / CHUNK].store(batch.pass, RELAXED);
+        mark_pushed(shared, p.i, p.j, batch.pass);
         records.set_output(
             p.pair,
             &PairOutput {
