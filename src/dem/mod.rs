@@ -723,8 +723,14 @@ impl Simulation {
             max_speed_m_per_s: self.max_speed_m_per_s,
             deposited: self.deposited,
         };
+        // A segment's passes keep their full-step state only when they may
+        // end the run (see `team::Team::keep_every_pass`); one that fails
+        // goes again from its start, keeping every pass, so that the
+        // failed state handed back is the one of the step that failed.
+        let mut keep_every_pass = false;
         loop {
             let setup = std::time::Instant::now();
+            let history_before = reporter.as_ref().map(|r| r.history.len());
             let threads = self.team_size();
             let n = self.particles.len();
             let order = &self.neighbours.order;
@@ -773,6 +779,7 @@ impl Simulation {
                 list_stale: self.neighbours.reference.len() != n,
                 drift: self.reference_drift,
                 threads,
+                keep_every_pass,
             };
             self.timing.segment_setup_s += setup.elapsed().as_secs_f64();
             let prebuild = team::Prebuild::new(self.geometry, threads);
@@ -789,12 +796,22 @@ impl Simulation {
                 }),
                 Some(&prebuild),
             );
-            clock = after;
             let handback = std::time::Instant::now();
             self.timing.pair_pass_worker_s += times.pair_ns as f64 * 1e-9;
             self.timing.particle_pass_worker_s += times.particle_ns as f64 * 1e-9;
             self.timing.barrier_wait_worker_s += times.wait_ns as f64 * 1e-9;
             self.timing.neighbour_build_s += times.build_ns as f64 * 1e-9;
+            if end.failed() && !keep_every_pass {
+                // Nothing of the segment is handed back yet: the particles,
+                // the list's histories and the clock are still its start's.
+                keep_every_pass = true;
+                if let (Some(r), Some(len)) = (reporter.as_mut(), history_before) {
+                    r.history.truncate(len);
+                }
+                continue;
+            }
+            keep_every_pass = false;
+            clock = after;
             let order = &self.neighbours.order;
             kinematics.store_into(order, &mut p.position, &mut p.velocity, &mut p.omega);
             slotted.scatter(order, p);

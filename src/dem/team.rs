@@ -586,6 +586,15 @@ pub(super) enum End {
     Failed(DemError),
 }
 
+impl End {
+    /// Whether the segment ended in a failure, whose state the caller
+    /// stores: a pass that did not keep its state (see
+    /// [`Team::keep_every_pass`]) cannot give it back.
+    pub(super) fn failed(&self) -> bool {
+        matches!(self, End::EnergyBudget { .. } | End::Failed(_))
+    }
+}
+
 /// A drift along y that every particle is taken to share since the list
 /// was built, taken out of their displacements before the test against
 /// half the skin. The test is there to keep every pair that can interact
@@ -661,6 +670,11 @@ pub(super) struct Team<'a> {
     /// The common drift the displacement test takes out (see [`ReferenceDrift`]).
     pub drift: ReferenceDrift,
     pub threads: usize,
+    /// Whether every particle pass keeps its full-step state and sums in
+    /// the chunks' states, not only a pass that may end the run (see
+    /// [`may_end_run`]). A segment that fails without them is run again
+    /// with them.
+    pub keep_every_pass: bool,
 }
 
 /// A worker's own particles and their per-particle state.
@@ -795,6 +809,7 @@ fn worker(
 ) -> (End, Clock, PhaseTimes) {
     let mut states = vec![ChunkState::default(); own.range.len().div_ceil(CHUNK)];
     let mut free_sums = FreeSums::new(states.len());
+    let mut scratches = Box::new([ChunkState::default(), ChunkState::default()]);
     let mut passed = false;
     let mut times = PhaseTimes::default();
     let (end, clock) = steps(
@@ -803,6 +818,7 @@ fn worker(
         &mut own,
         &mut states,
         &mut free_sums,
+        &mut scratches,
         &mut passed,
         &mut times,
         start,
@@ -831,6 +847,7 @@ fn steps(
     own: &mut Own<'_>,
     states: &mut [ChunkState],
     free_sums: &mut FreeSums,
+    scratches: &mut [ChunkState; SCRATCHES],
     passed: &mut bool,
     times: &mut PhaseTimes,
     start: Start,
@@ -927,14 +944,15 @@ fn steps(
         if carried && free_passes.is_multiple_of(FREE_BLOCK) {
             block_drifts = drifts_ahead;
         }
+        let keep = team.keep_every_pass || may_end_run(team, goal, &clock);
         let stats = particle_pass(
             shared,
             &law,
             own,
             states,
             free_sums,
-            kick_after,
-            drift_ahead,
+            scratches,
+            (kick_after, drift_ahead, keep),
             from_carried,
             drifts_ahead,
             batch.pass,
@@ -1080,6 +1098,27 @@ fn steps(
                 return (End::Rebuild, clock);
             }
             at = Start::Forces;
+        }
+    }
+}
+
+/// Whether the run may end with the step that the coming particle pass
+/// completes, by reaching its goal rather than by failing: the checks
+/// after the pass in [`steps`], made with the same operations on the same
+/// counters before it (the step count, the simulated time, the calm
+/// steps, and the report steps at which cancellation is read).
+fn may_end_run(team: &Team<'_>, goal: Goal, clock: &Clock) -> bool {
+    match goal {
+        Goal::Initial | Goal::OneStep => true,
+        Goal::Run {
+            fixed_steps,
+            report_every,
+        } => {
+            let step = clock.steps + 1;
+            step.is_multiple_of(report_every.max(1))
+                || fixed_steps.is_some_and(|limit| step >= limit)
+                || clock.calm_steps + 1 >= team.settle_steps
+                || clock.time_s + team.constants.dt_s >= team.constants.max_time_s
         }
     }
 }
@@ -1452,7 +1491,9 @@ fn lane_of(a: &[[f64; CHUNK]; 3], lane: usize) -> [f64; 3] {
 /// here instead of copying it out a particle at a time (those copies were
 /// a third of the pass in a dilute cloud). It is the full-step state while
 /// the shared kinematics hold the next step's drift (see [`steps`]), and
-/// the forces the segment hands back.
+/// the forces the segment hands back. A chunk that is not free has it only
+/// from the last pass that kept it (see [`Team::keep_every_pass`]); the
+/// passes in between work in a scratch state.
 #[derive(Clone, Default)]
 struct ChunkState {
     /// Position, velocity, spin: at the step's start, then at its end.
@@ -1479,6 +1520,28 @@ struct ChunkState {
     /// [`FreeSums`]).
     block_start: [[[f64; CHUNK]; 3]; 3],
 }
+
+impl ChunkState {
+    /// Copies what the segment reads again of a pass that may be its last:
+    /// the full-step state ([`restore_full_step`]) and the sums the worker
+    /// hands back ([`worker`]).
+    #[inline]
+    fn keep_into(&self, kept: &mut ChunkState) {
+        kept.position = self.position;
+        kept.velocity = self.velocity;
+        kept.omega = self.omega;
+        kept.force = self.force;
+        kept.torque = self.torque;
+        kept.rolling = self.rolling;
+        kept.contacts = self.contacts;
+    }
+}
+
+/// The scratch states a worker's particle pass works in for the chunks
+/// that are not free, in turn (see [`particle_pass`]). Two, so that
+/// consecutive chunks do not use the same addresses; whether that matters
+/// was not measured apart from the rest.
+const SCRATCHES: usize = 2;
 
 /// Steps a free chunk takes in one visit: see [`FreeSums`].
 const FREE_BLOCK: usize = 8;
@@ -1560,8 +1623,8 @@ fn particle_pass(
     own: &mut Own<'_>,
     states: &mut [ChunkState],
     sums: &mut FreeSums,
-    kick_after: bool,
-    drift_ahead: bool,
+    scratches: &mut [ChunkState; SCRATCHES],
+    (kick_after, drift_ahead, keep): (bool, bool, bool),
     carried: Option<usize>,
     drifts_ahead: u64,
     pass: u64,
@@ -1581,7 +1644,16 @@ fn particle_pass(
     let range = own.range.clone();
     let mut start = range.start;
     let mut group_kinetic = 0.0;
+    // A chunk that is not free works in a scratch state, which stays in
+    // L1, and copies it into its own only when the pass keeps its state
+    // (see `Team::keep_every_pass`): nothing reads it back otherwise. At
+    // N = 28000 the chunks' states (4.4 KB a chunk, 7.7 MB on one thread)
+    // are beyond L2, and every pass wrote 2.1 KB of each in place. On the
+    // benchmark bed at N = 28000, 2 threads, copying every pass's scratch
+    // into the state cost 22 % against copying none (same build, 6 pairs
+    // of runs), and this gave 1.056 over writing in place (16 pairs).
     for (c, state) in states.iter_mut().enumerate() {
+        let scratch = &mut scratches[c % SCRATCHES];
         let len = (range.end - start).min(CHUNK);
         // A free chunk in a run keeps its next state to itself.
         if carried.is_none() {
@@ -1627,27 +1699,37 @@ fn particle_pass(
                 prefetch_lines_ahead(team, start + len, range.end);
             }
             let gather = gathers(start);
-            gather_and_plate(shared, law, &mut plate, own, (start, len, gather), &mut chunk, state);
-            let turns = turning(state, len);
+            let work = if free {
+                &mut *state
+            } else {
+                // The lanes past a short chunk's end start from zeros, as
+                // in a chunk's own state, not from another chunk's values.
+                if len < CHUNK {
+                    *scratch = ChunkState::default();
+                }
+                &mut *scratch
+            };
+            gather_and_plate(shared, law, &mut plate, own, (start, len, gather), &mut chunk, work);
+            let turns = turning(work, len);
             let props = Props::of(team, start, &mut padded);
-            lanes.advance(kick_after, drift_ahead, turns, false, &mut chunk, state, &props);
+            lanes.advance(kick_after, drift_ahead, turns, false, &mut chunk, work, &props);
             let kin = team.kinematics;
             if free {
-                state.carried = chunk.next;
+                work.carried = chunk.next;
             }
             for lane in 0..len {
                 let i = start + lane;
                 let c = &chunk;
                 if kick_after && !drift_ahead {
-                    kin.set(i, 1, lane_of(&state.velocity, lane));
-                    kin.set(i, 2, lane_of(&state.omega, lane));
+                    kin.set(i, 1, lane_of(&work.velocity, lane));
+                    kin.set(i, 2, lane_of(&work.omega, lane));
                 }
                 if stats.bad.is_none() && !c.finite[lane] {
                     stats.bad = Some(i);
                 }
                 group_kinetic += c.kinetic[lane];
                 stats.max_speed_sq = stats.max_speed_sq.max(c.speed_sq[lane]);
-                stats.deposited += usize::from(state.contacts[lane] > 0);
+                stats.deposited += usize::from(work.contacts[lane] > 0);
                 if c.wall_overlap_ratio[lane] > stats.wall_worst.0 {
                     stats.wall_worst = (c.wall_overlap_ratio[lane], i);
                 }
@@ -1659,6 +1741,9 @@ fn particle_pass(
                     }
                     stats.moved_sq = stats.moved_sq.max(c.moved_sq[lane]);
                 }
+            }
+            if !free && keep {
+                scratch.keep_into(state);
             }
         }
         start += len;

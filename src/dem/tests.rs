@@ -611,6 +611,57 @@ fn a_failed_run_leaves_every_particle_where_the_failing_step_found_it() {
     assert!(steps_into_the_run[1..].iter().all(|&s| s > 2), "{steps_into_the_run:?}");
 }
 
+/// A failure found after a step's particle pass (here the plate overlap)
+/// hands back the state of the step that failed, as a run of single steps
+/// does, however far into a segment it comes. A pass in a run keeps the
+/// full-step state only when it may end the run (a report step, the step
+/// limit, the time cap, a settling step), so a run that fails elsewhere
+/// goes through its segment again keeping every pass: without that the
+/// state handed back would be an earlier pass's. The lowest particle is
+/// sent at the plate after ten quiet steps, at a speed that takes it there
+/// some steps into the run, through an overlap far beyond the limit.
+#[test]
+fn a_failure_after_a_pass_hands_back_the_state_of_the_step_that_failed() {
+    let disturbed = || {
+        let mut scene = DemScene::default();
+        scene.particles = 300;
+        scene.field.field_v_per_m = 1e5;
+        scene.run.max_overlap_fraction = 0.005;
+        let mut sim = Simulation::new(scene).unwrap();
+        let status = sim
+            .run(Some(10), 1000, &AtomicBool::new(false), &mut |_| {}, &mut Vec::new())
+            .unwrap();
+        assert_eq!(status, RunStatus::StepsDone);
+        let p = &sim.particles;
+        let lowest = (0..p.len())
+            .min_by(|&a, &b| (p.position[a][1] - p.radius[a]).total_cmp(&(p.position[b][1] - p.radius[b])))
+            .unwrap();
+        let gap = p.position[lowest][1] - p.radius[lowest];
+        let speed = gap / (8.5 * sim.constants.dt_s);
+        sim.particles.velocity[lowest] = [0.0, -speed, 0.0];
+        (sim, lowest)
+    };
+    let (mut run, lowest) = disturbed();
+    let run_error = run
+        .run(None, 1000, &AtomicBool::new(false), &mut |_| {}, &mut Vec::new())
+        .unwrap_err();
+    let (mut stepped, _) = disturbed();
+    let step_error = loop {
+        if let Err(e) = stepped.step() {
+            break e;
+        }
+    };
+    let DemError::Unstable { particle, reason, step } = &run_error else {
+        panic!("{run_error}")
+    };
+    assert!(reason.contains("overlap") && *particle == lowest, "{run_error}");
+    assert!(*step > 12, "failed at step {step}, too early to be past a kept pass");
+    assert_eq!(run_error.to_string(), step_error.to_string());
+    assert_eq!(bits(&run.particles.position), bits(&stepped.particles.position));
+    assert_eq!(bits(&run.particles.velocity), bits(&stepped.particles.velocity));
+    assert_eq!(run.steps, stepped.steps);
+}
+
 /// 100 particles after ten quiet steps at E = 1e5 V/m, with particle 37's
 /// velocity then set to `velocity`: the way a wrong force law or a lost
 /// digit would change a state, between two steps.
