@@ -543,6 +543,21 @@ fn an_overlap_beyond_the_limit_stops_the_run_naming_step_and_particle() {
     assert!(*step > 0 && reason.contains("overlap"), "{error}");
 }
 
+/// 300 particles at E = 1e5 V/m after ten steps, with an overlap limit of
+/// 0.5 % of a radius: the start of the failure tests below.
+fn ten_quiet_steps_with_a_tight_overlap_limit() -> Simulation {
+    let mut scene = DemScene::default();
+    scene.particles = 300;
+    scene.field.field_v_per_m = 1e5;
+    scene.run.max_overlap_fraction = 0.005;
+    let mut sim = Simulation::new(scene).unwrap();
+    let status = sim
+        .run(Some(10), 1000, &AtomicBool::new(false), &mut |_| {}, &mut Vec::new())
+        .unwrap();
+    assert_eq!(status, RunStatus::StepsDone);
+    sim
+}
+
 /// A run that stops on an overlap leaves every particle as the failing
 /// step found it, those still falling free included (a run steps them
 /// apart from the shared state, and several steps ahead at a visit, see
@@ -557,15 +572,7 @@ fn a_failed_run_leaves_every_particle_where_the_failing_step_found_it() {
     let mut steps_into_the_run = Vec::new();
     for per_step in [0.02, 0.006, 0.002] {
         let disturbed = || {
-            let mut scene = DemScene::default();
-            scene.particles = 300;
-            scene.field.field_v_per_m = 1e5;
-            scene.run.max_overlap_fraction = 0.005;
-            let mut sim = Simulation::new(scene).unwrap();
-            let status = sim
-                .run(Some(10), 1000, &AtomicBool::new(false), &mut |_| {}, &mut Vec::new())
-                .unwrap();
-            assert_eq!(status, RunStatus::StepsDone);
+            let mut sim = ten_quiet_steps_with_a_tight_overlap_limit();
             let list = &sim.neighbours;
             let row = (0..list.order.len())
                 .find(|&a| list.offsets[a + 1] > list.offsets[a])
@@ -623,15 +630,7 @@ fn a_failed_run_leaves_every_particle_where_the_failing_step_found_it() {
 #[test]
 fn a_failure_after_a_pass_hands_back_the_state_of_the_step_that_failed() {
     let disturbed = || {
-        let mut scene = DemScene::default();
-        scene.particles = 300;
-        scene.field.field_v_per_m = 1e5;
-        scene.run.max_overlap_fraction = 0.005;
-        let mut sim = Simulation::new(scene).unwrap();
-        let status = sim
-            .run(Some(10), 1000, &AtomicBool::new(false), &mut |_| {}, &mut Vec::new())
-            .unwrap();
-        assert_eq!(status, RunStatus::StepsDone);
+        let mut sim = ten_quiet_steps_with_a_tight_overlap_limit();
         let p = &sim.particles;
         let lowest = (0..p.len())
             .min_by(|&a, &b| (p.position[a][1] - p.radius[a]).total_cmp(&(p.position[b][1] - p.radius[b])))
