@@ -809,7 +809,7 @@ fn worker(
 ) -> (End, Clock, PhaseTimes) {
     let mut states = vec![ChunkState::default(); own.range.len().div_ceil(CHUNK)];
     let mut free_sums = FreeSums::new(states.len());
-    let mut scratches = Box::new([ChunkState::default(), ChunkState::default()]);
+    let mut scratches = Box::new(std::array::from_fn(|_| ChunkState::default()));
     let mut passed = false;
     let mut times = PhaseTimes::default();
     let (end, clock) = steps(
@@ -826,6 +826,10 @@ fn worker(
         clock,
         reporter,
     );
+    // After a segment that ends for a list build, a chunk that is not free
+    // holds the sums of the last pass that kept them, not of the last
+    // pass: nothing reads them then (the next segment starts from the
+    // forces), and every way a run ends keeps its last pass.
     if passed {
         for k in 0..own.range.len() {
             let (state, lane) = (&states[k / CHUNK], k % CHUNK);
