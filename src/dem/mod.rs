@@ -453,6 +453,11 @@ pub struct Simulation {
     timing: StepTiming,
     /// The common drift since the list was built (see [`team::ReferenceDrift`]).
     reference_drift: team::ReferenceDrift,
+    /// The pairs in a worker's rows from which its passes go in tiles (see
+    /// `team::Tiles`); tests lower it to check that tiling changes no bit.
+    tile_from_pairs: usize,
+    /// Groups of particles stepped in tiles so far (see `team::Tiles`).
+    tiled_groups: u64,
 }
 
 /// Where a simulation's wall time went, for speed work and for the run's
@@ -654,6 +659,8 @@ impl Simulation {
             chunks,
             timing: StepTiming::default(),
             reference_drift: team::ReferenceDrift::default(),
+            tile_from_pairs: team::TILE_FROM_PAIRS,
+            tiled_groups: 0,
         };
         let build = std::time::Instant::now();
         simulation.neighbours.rebuild(
@@ -780,6 +787,7 @@ impl Simulation {
                 drift: self.reference_drift,
                 threads,
                 keep_every_pass,
+                tile_from_pairs: self.tile_from_pairs,
             };
             self.timing.segment_setup_s += setup.elapsed().as_secs_f64();
             let prebuild = team::Prebuild::new(self.geometry, threads);
@@ -801,6 +809,7 @@ impl Simulation {
             self.timing.particle_pass_worker_s += times.particle_ns as f64 * 1e-9;
             self.timing.barrier_wait_worker_s += times.wait_ns as f64 * 1e-9;
             self.timing.neighbour_build_s += times.build_ns as f64 * 1e-9;
+            self.tiled_groups += times.tiled_groups;
             if end.failed() && !keep_every_pass {
                 // Nothing of the segment is handed back yet: the particles,
                 // the list's histories and the clock are still its start's.

@@ -19,7 +19,8 @@
 //! Every sum is taken in a fixed order that does not depend on which worker
 //! did what: each pair is computed alone, and each particle gathers its
 //! pairs in ascending pair order. The result is bit-identical on any number
-//! of threads and to the rayon version this replaced.
+//! of threads and to the rayon version this replaced, and whether or not a
+//! worker steps its particles in tiles of its pair pass (see [`Tiles`]).
 
 use std::ops::Range;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
@@ -473,6 +474,9 @@ pub(super) struct PhaseTimes {
     pub wait_ns: u64,
     /// The list build begun as the segment ended (worker 0's wall time).
     pub build_ns: u64,
+    /// Groups of particles stepped right after their tiles of the pair
+    /// pass (see [`Tiles`]), summed over the steps.
+    pub tiled_groups: u64,
 }
 
 impl PhaseTimes {
@@ -481,6 +485,7 @@ impl PhaseTimes {
         self.particle_ns += other.particle_ns;
         self.wait_ns += other.wait_ns;
         self.build_ns += other.build_ns;
+        self.tiled_groups += other.tiled_groups;
     }
 }
 
@@ -675,6 +680,8 @@ pub(super) struct Team<'a> {
     /// [`may_end_run`]). A segment that fails without them is run again
     /// with them.
     pub keep_every_pass: bool,
+    /// See [`TILE_FROM_PAIRS`].
+    pub tile_from_pairs: usize,
 }
 
 /// A worker's own particles and their per-particle state.
@@ -696,6 +703,96 @@ pub(super) struct Reporter<'a> {
 
 /// Blocks of pair-pass rows per worker.
 const PAIR_BLOCKS: usize = 8;
+
+/// Rows of a tile (see [`Tiles`]).
+const TILE_ROWS: usize = 256;
+
+/// The pairs in a worker's rows from which its pass goes in tiles: their
+/// output lines then fill L2 (1 MB a core here), and they are out of it
+/// by the time an untiled particle pass reads them. Below, tiling is no
+/// gain: the benchmark bed at N = 3500, 6,640 pairs a worker on 2
+/// threads, went 0.975 (16 pairs of runs) and 13,279 pairs on 1 thread
+/// 0.985 (8 pairs), against 1.09 at N = 28000.
+pub(super) const TILE_FROM_PAIRS: usize = 16_384;
+
+/// The order in which a worker's particle pass follows its pair pass, in
+/// a run (see [`Tiles::of`]).
+///
+/// Why: each pair's output line is written in the pair pass and read by
+/// its two particles' gathers. With one pass over all pairs and then one
+/// over all particles, the lines (64 bytes a pair, 6.8 MB at N = 28000)
+/// are a whole pass old when gathered, long out of L2, and the gather's
+/// loads were the particle pass's largest cost on the benchmark bed at N =
+/// 28000, where a particle-step cost twice what it does at N = 3500. So a
+/// worker takes its own blocks of rows in tiles of [`TILE_ROWS`], and after
+/// each tile steps the groups of particles whose pairs are all done: their
+/// lines are a tile or two old. The rest (particles with a pair in another
+/// worker's rows or across a periodic side, and those of a block another
+/// worker took) go after the pair pass's barrier, as before.
+///
+/// Bits: a particle's step reads its own state and its pairs' lines, and a
+/// pair reads its two particles' kinematics; a group is stepped only once
+/// every pair of its particles is done, so no pair reads a drifted
+/// position and each gather reads the lines complete. The groups' kinetic
+/// energies are summed whole, and the pass's other results are combined as
+/// one pass in slot order gives them ([`ParticleStats::combine`]).
+///
+/// A run whose pair pass then fails (an overlap past the limit) has
+/// stepped some particles already; it hands back nothing (see
+/// [`Team::keep_every_pass`]) and runs again untiled from the segment's start.
+struct Tiles {
+    /// Tiles in a block (the count a block of [`TILE_ROWS`] rows each
+    /// would hold, whatever its length).
+    per_block: usize,
+    /// Runs of the worker's groups (indices from its first), each with the
+    /// number of its tiles after which it can step (`usize::MAX`: after the
+    /// barrier), in that order and then by group.
+    order: Vec<(usize, Range<usize>)>,
+}
+
+impl Tiles {
+    /// The schedule of worker `me`: none unless in a run that does not keep
+    /// every pass.
+    fn of(shared: &Shared<'_>, me: usize, goal: Goal) -> Option<Tiles> {
+        let team = &shared.team;
+        let list = team.list;
+        let range = shared.ranges[me].clone();
+        let pairs = list.offsets[range.end] - list.offsets[range.start];
+        if team.keep_every_pass || !matches!(goal, Goal::Run { .. }) || pairs < team.tile_from_pairs {
+            return None;
+        }
+        let block_rows = range.len().div_ceil(PAIR_BLOCKS).max(1);
+        let per_block = block_rows.div_ceil(TILE_ROWS);
+        let tile_of = |row: usize| -> usize {
+            if !range.contains(&row) {
+                return usize::MAX;
+            }
+            let k = row - range.start;
+            let block = k / block_rows;
+            block * per_block + (k - block * block_rows) / TILE_ROWS
+        };
+        let groups = range.len().div_ceil(GROUP);
+        let mut need = vec![0usize; groups];
+        for slot in range.clone() {
+            let g = (slot - range.start) / GROUP;
+            let entries = list.gather_offsets[slot]..list.gather_offsets[slot + 1];
+            for &entry in &list.gather[entries] {
+                let owner = list.owners[(entry & !AS_PARTNER) as usize] as usize;
+                need[g] = need[g].max(tile_of(owner));
+            }
+        }
+        let mut by_need: Vec<usize> = (0..groups).collect();
+        by_need.sort_by_key(|&g| (need[g], g));
+        let mut order: Vec<(usize, Range<usize>)> = Vec::new();
+        for g in by_need {
+            match order.last_mut() {
+                Some((n, run)) if *n == need[g] && run.end == g => run.end += 1,
+                _ => order.push((need[g], g..g + 1)),
+            }
+        }
+        Some(Tiles { per_block, order })
+    }
+}
 
 #[repr(align(128))]
 #[derive(Default)]
@@ -879,6 +976,8 @@ fn steps(
         shared.tangent_ratio,
     );
     let mut batch = Batch::default();
+    let tiles = Tiles::of(shared, me, goal);
+    let mut pass_scratch = Box::<PassScratch>::default();
     let mut mark = std::time::Instant::now();
     // Whether the free chunks hold the next state (see `ChunkState::carried`).
     let mut carried = false;
@@ -905,6 +1004,41 @@ fn steps(
         // Pair forces: the worker's own blocks of rows, then any left.
         batch.pass += 1;
         let workers = shared.ranges.len();
+        // The particle pass's settings, and its stats over the parts it
+        // goes in (see `Tiles`).
+        let kick_after = !matches!(goal, Goal::Initial);
+        let from_carried = carried.then_some(free_passes);
+        // The drift ahead gives the positions of step n + 2 (the clock
+        // counts step n + 1 after this pass).
+        let drifts_ahead = clock.steps + 2;
+        let keep = team.keep_every_pass || may_end_run(team, goal, &clock);
+        let mut stats = ParticleStats::none();
+        let pass = batch.pass;
+        // One part of the particle pass: whole groups, so that each
+        // group's kinetic energy is summed in slot order.
+        macro_rules! particles {
+            ($groups:expr) => {{
+                let groups: Range<usize> = $groups;
+                let chunks = groups.start * (GROUP / CHUNK)..(groups.end * (GROUP / CHUNK)).min(states.len());
+                let part = particle_pass(
+                    shared,
+                    &law,
+                    own,
+                    states,
+                    free_sums,
+                    scratches,
+                    (kick_after, drift_ahead, keep),
+                    from_carried,
+                    drifts_ahead,
+                    pass,
+                    chunks,
+                    &mut pass_scratch,
+                );
+                stats.combine(&part);
+            }};
+        }
+        let mut ready = 0;
+        let mut tiles_done = 0;
         for owner in (0..workers).map(|k| (me + k) % workers) {
             let range = &shared.ranges[owner];
             let block_rows = range.len().div_ceil(PAIR_BLOCKS).max(1);
@@ -915,10 +1049,41 @@ fn steps(
                 }
                 let first = (range.start + block * block_rows).min(range.end);
                 let rows = first..(first + block_rows).min(range.end);
-                let (ratio, particle) = pair_pass(shared, &law, &mut batch, rows);
+                // A block of the worker's own taken in turn goes in tiles,
+                // each followed by the particles whose pairs are all done.
+                let in_turn =
+                    tiles.is_some() && owner == me && block * tiles.as_ref().map_or(0, |t| t.per_block) == tiles_done;
+                let mut worst = (0.0f64, 0usize);
+                let tile_rows = if in_turn { TILE_ROWS } else { rows.len().max(1) };
+                let mut tile_start = rows.start;
+                while tile_start < rows.end {
+                    let tile = tile_start..(tile_start + tile_rows).min(rows.end);
+                    tile_start = tile.end;
+                    let (ratio, particle) = pair_pass(shared, &law, &mut batch, tile);
+                    if ratio > worst.0 {
+                        worst = (ratio, particle);
+                    }
+                    if let (true, Some(t)) = (in_turn, tiles.as_ref()) {
+                        tiles_done += 1;
+                        times.pair_ns += lap(&mut mark);
+                        while let Some((need, groups)) = t.order.get(ready) {
+                            if *need >= tiles_done {
+                                break;
+                            }
+                            particles!(groups.clone());
+                            times.tiled_groups += groups.len() as u64;
+                            ready += 1;
+                        }
+                        times.particle_ns += lap(&mut mark);
+                    }
+                }
+                if let (true, Some(t)) = (in_turn, tiles.as_ref()) {
+                    // Tiles a block holds: the block's count, not the row count's.
+                    tiles_done = (block + 1) * t.per_block;
+                }
                 let slot = &shared.block_worst[owner * PAIR_BLOCKS + block];
-                store_f64(&slot[0], ratio);
-                slot[1].store(particle as u64, RELAXED);
+                store_f64(&slot[0], worst.0);
+                slot[1].store(worst.1 as u64, RELAXED);
             }
         }
         times.pair_ns += lap(&mut mark);
@@ -939,28 +1104,19 @@ fn steps(
             return (End::Failed(e), clock);
         }
 
-        // Gather, plate, field, second half kick.
-        let kick_after = !matches!(goal, Goal::Initial);
-        let from_carried = carried.then_some(free_passes);
-        // The drift ahead gives the positions of step n + 2 (the clock
-        // counts step n + 1 after this pass).
-        let drifts_ahead = clock.steps + 2;
         if carried && free_passes.is_multiple_of(FREE_BLOCK) {
             block_drifts = drifts_ahead;
         }
-        let keep = team.keep_every_pass || may_end_run(team, goal, &clock);
-        let stats = particle_pass(
-            shared,
-            &law,
-            own,
-            states,
-            free_sums,
-            scratches,
-            (kick_after, drift_ahead, keep),
-            from_carried,
-            drifts_ahead,
-            batch.pass,
-        );
+        // Gather, plate, field, second half kick: the particles not done
+        // after their tiles (all of them when not tiled).
+        match tiles.as_ref() {
+            Some(t) => {
+                for (_, groups) in &t.order[ready..] {
+                    particles!(groups.clone());
+                }
+            }
+            None => particles!(0..own.range.len().div_ceil(GROUP)),
+        }
         free_passes += usize::from(carried);
         carried = kick_after && drift_ahead;
         *passed = true;
@@ -1474,6 +1630,49 @@ struct ParticleStats {
     moved_sq: f64,
 }
 
+impl ParticleStats {
+    fn none() -> ParticleStats {
+        ParticleStats {
+            max_speed_sq: 0.0,
+            deposited: 0,
+            wall_worst: (0.0, 0),
+            bad: None,
+            moved_sq: 0.0,
+        }
+    }
+
+    /// Adds the stats of other particles, with the answers one pass over
+    /// all of them in slot order would give, whatever the order the parts
+    /// come in: the largest plate overlap is the first in slot order among
+    /// equals, as is the first particle not finite.
+    fn combine(&mut self, other: &ParticleStats) {
+        self.max_speed_sq = self.max_speed_sq.max(other.max_speed_sq);
+        self.deposited += other.deposited;
+        let (ratio, slot) = other.wall_worst;
+        let equal = ratio.partial_cmp(&self.wall_worst.0) == Some(std::cmp::Ordering::Equal);
+        if ratio > self.wall_worst.0 || (equal && ratio > 0.0 && slot < self.wall_worst.1) {
+            self.wall_worst = other.wall_worst;
+        }
+        self.bad = match (self.bad, other.bad) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        };
+        self.moved_sq = self.moved_sq.max(other.moved_sq);
+    }
+}
+
+/// What the particle pass works in besides the chunks' states, made once a
+/// segment: a pass goes in several parts a step (see [`Tiles`]), and
+/// making these for each part cost the benchmark fall at N = 3500 about
+/// a sixth. Each part starts from whatever the last left, as each chunk
+/// of a part does: every value is written before it is read.
+#[derive(Default)]
+struct PassScratch {
+    chunk: Chunk,
+    plate: PlateBatch,
+    padded: PaddedProps,
+}
+
 /// Particles the particle pass takes at a time.
 const CHUNK: usize = 16;
 
@@ -1620,6 +1819,10 @@ struct Chunk {
 /// over particles, are those of one particle at a time, so the bits are
 /// the same. `carried` is, when the free chunks hold the next state, how
 /// many passes of the segment have started from it before this one.
+///
+/// It steps the worker's `chunks` (indices from its first, starting on a
+/// group boundary and ending on one or at the range's end): all of them,
+/// or one of the parts a tiled pass goes in (see [`Tiles`]).
 #[allow(clippy::too_many_arguments)]
 fn particle_pass(
     shared: &Shared<'_>,
@@ -1632,21 +1835,16 @@ fn particle_pass(
     carried: Option<usize>,
     drifts_ahead: u64,
     pass: u64,
+    chunks: Range<usize>,
+    pass_scratch: &mut PassScratch,
 ) -> ParticleStats {
     let team = &shared.team;
-    let mut stats = ParticleStats {
-        max_speed_sq: 0.0,
-        deposited: 0,
-        wall_worst: (0.0, 0),
-        bad: None,
-        moved_sq: 0.0,
-    };
-    let mut chunk = Chunk::default();
-    let mut plate = PlateBatch::default();
-    let mut padded = PaddedProps::default();
+    let mut stats = ParticleStats::none();
+    let PassScratch { chunk, plate, padded } = pass_scratch;
     let lanes = Lanes::of(team, drifts_ahead);
     let range = own.range.clone();
-    let mut start = range.start;
+    debug_assert!((chunks.start * CHUNK).is_multiple_of(GROUP));
+    let mut start = range.start + chunks.start * CHUNK;
     let mut group_kinetic = 0.0;
     // A chunk that is not free works in a scratch state, which stays in
     // L1, and copies it into its own only when the pass keeps its state
@@ -1656,7 +1854,8 @@ fn particle_pass(
     // benchmark bed at N = 28000, 2 threads, copying every pass's scratch
     // into the state cost 22 % against copying none (same build, 6 pairs
     // of runs), and this gave 1.056 over writing in place (16 pairs).
-    for (c, state) in states.iter_mut().enumerate() {
+    for (c, state) in states[chunks.clone()].iter_mut().enumerate() {
+        let c = c + chunks.start;
         let scratch = &mut scratches[c % SCRATCHES];
         let len = (range.end - start).min(CHUNK);
         // A free chunk in a run keeps its next state to itself.
@@ -1676,10 +1875,10 @@ fn particle_pass(
                     team,
                     drifts_ahead,
                     (c, start, len),
-                    &mut chunk,
+                    chunk,
                     state,
                     sums,
-                    &mut padded,
+                    padded,
                     FREE_BLOCK,
                 );
             }
@@ -1713,17 +1912,17 @@ fn particle_pass(
                 }
                 &mut *scratch
             };
-            gather_and_plate(shared, law, &mut plate, own, (start, len, gather), &mut chunk, work);
+            gather_and_plate(shared, law, plate, own, (start, len, gather), chunk, work);
             let turns = turning(work, len);
-            let props = Props::of(team, start, &mut padded);
-            lanes.advance(kick_after, drift_ahead, turns, false, &mut chunk, work, &props);
+            let props = Props::of(team, start, padded);
+            lanes.advance(kick_after, drift_ahead, turns, false, chunk, work, &props);
             let kin = team.kinematics;
             if free {
                 work.carried = chunk.next;
             }
             for lane in 0..len {
                 let i = start + lane;
-                let c = &chunk;
+                let c = &*chunk;
                 if kick_after && !drift_ahead {
                     kin.set(i, 1, lane_of(&work.velocity, lane));
                     kin.set(i, 2, lane_of(&work.omega, lane));
@@ -2384,6 +2583,42 @@ mod tests {
     /// The rule of `PairRecords`: a pair's stored tangential spring counts
     /// only if the pair touched at the last step; one that came apart
     /// starts again from zero and is handed back as zero.
+    /// The particle pass goes in parts when tiled (see `Tiles`), in no
+    /// fixed order; combined, the parts' stats must be those of one pass in
+    /// slot order: the largest plate overlap among equals is the first slot's
+    /// (here slot 2, in a part that comes after slot 5's or before it), as
+    /// is the first particle not finite (slot 7); a part without a plate
+    /// contact (ratio 0 at slot 0) names nobody.
+    #[test]
+    fn stats_combined_in_any_order_are_those_of_one_pass_in_slot_order() {
+        let part = |max_speed_sq, deposited, wall_worst, bad, moved_sq| ParticleStats {
+            max_speed_sq,
+            deposited,
+            wall_worst,
+            bad,
+            moved_sq,
+        };
+        let parts = [
+            part(1.0, 2, (0.3, 5), None, 0.1),
+            part(4.0, 1, (0.3, 2), Some(9), 0.0),
+            part(2.0, 0, (0.0, 0), Some(7), 0.5),
+        ];
+        for order in [[0, 1, 2], [0, 2, 1], [1, 0, 2], [1, 2, 0], [2, 0, 1], [2, 1, 0]] {
+            let mut all = ParticleStats::none();
+            for k in order {
+                all.combine(&parts[k]);
+            }
+            assert_eq!(all.max_speed_sq.to_bits(), 4.0f64.to_bits(), "{order:?}");
+            assert_eq!(all.deposited, 3);
+            assert_eq!(all.wall_worst, (0.3, 2), "{order:?}");
+            assert_eq!(all.bad, Some(7), "{order:?}");
+            assert_eq!(all.moved_sq.to_bits(), 0.5f64.to_bits());
+        }
+        let mut none = ParticleStats::none();
+        none.combine(&part(0.0, 0, (0.0, 0), None, 0.0));
+        assert_eq!(none.wall_worst, (0.0, 0));
+    }
+
     #[test]
     fn a_pair_that_comes_apart_forgets_its_tangential_spring() {
         // Copied, not computed: compared bit for bit.

@@ -640,25 +640,33 @@ fn a_failure_after_a_pass_hands_back_the_state_of_the_step_that_failed() {
         sim.particles.velocity[lowest] = [0.0, -speed, 0.0];
         (sim, lowest)
     };
-    let (mut run, lowest) = disturbed();
-    let run_error = run
-        .run(None, 1000, &AtomicBool::new(false), &mut |_| {}, &mut Vec::new())
-        .unwrap_err();
     let (mut stepped, _) = disturbed();
     let step_error = loop {
         if let Err(e) = stepped.step() {
             break e;
         }
     };
-    let DemError::Unstable { particle, reason, step } = &run_error else {
-        panic!("{run_error}")
-    };
-    assert!(reason.contains("overlap") && *particle == lowest, "{run_error}");
-    assert!(*step > 12, "failed at step {step}, too early to be past a kept pass");
-    assert_eq!(run_error.to_string(), step_error.to_string());
-    assert_eq!(bits(&run.particles.position), bits(&stepped.particles.position));
-    assert_eq!(bits(&run.particles.velocity), bits(&stepped.particles.velocity));
-    assert_eq!(run.steps, stepped.steps);
+    // Untiled, and in tiles (see `team::Tiles`), whose pass has stepped
+    // some particles before the pair pass's checks.
+    for tile_from_pairs in [team::TILE_FROM_PAIRS, 0] {
+        let (mut run, lowest) = disturbed();
+        run.tile_from_pairs = tile_from_pairs;
+        let run_error = run
+            .run(None, 1000, &AtomicBool::new(false), &mut |_| {}, &mut Vec::new())
+            .unwrap_err();
+        let DemError::Unstable { particle, reason, step } = &run_error else {
+            panic!("{run_error}")
+        };
+        assert!(reason.contains("overlap") && *particle == lowest, "{run_error}");
+        assert!(*step > 12, "failed at step {step}, too early to be past a kept pass");
+        assert_eq!(run_error.to_string(), step_error.to_string());
+        assert_eq!(bits(&run.particles.position), bits(&stepped.particles.position));
+        assert_eq!(bits(&run.particles.velocity), bits(&stepped.particles.velocity));
+        assert_eq!(run.steps, stepped.steps);
+        if tile_from_pairs == 0 {
+            assert!(run.tiled_groups > 0, "the run went in tiles before it failed");
+        }
+    }
 }
 
 /// 100 particles after ten quiet steps at E = 1e5 V/m, with particle 37's
@@ -801,6 +809,105 @@ fn same_scene_seed_and_threads_give_bit_identical_runs() {
     assert_eq!(one, bits(&small_run(2, 3000, Stepping::Run)));
     assert_eq!(one, bits(&small_run(3, 3000, Stepping::Run)));
     assert_eq!(one, bits(&small_run(2, 3000, Stepping::Single)));
+}
+
+/// A block of 900 spheres in contact: four layers of 15 x 15 on a square
+/// lattice a diameter apart across the box (so neighbours in a layer just
+/// touch), layers 0.2 % of a diameter closer than touching, each sphere
+/// moved by up to 0.1 % of a diameter, resting on the plate.
+fn a_block_in_contact(hamaker_j: f64) -> Simulation {
+    let mut scene = DemScene::default();
+    scene.field.field_v_per_m = 1e5;
+    scene.material.hamaker_j = hamaker_j;
+    let d = scene.sizes.median_m();
+    let per_side = scene.box_side_diameters.round() as usize;
+    let spacing = scene.box_side_m() / per_side as f64;
+    let mut state = 12345u64;
+    let mut jitter = || {
+        // A fixed sequence in [-1, 1) (a linear congruential generator).
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    };
+    let mut positions = Vec::new();
+    for layer in 0..4 {
+        for a in 0..per_side {
+            for b in 0..per_side {
+                let y = d / 2.0 + layer as f64 * 0.998 * d;
+                positions.push([
+                    (a as f64 + 0.5) * spacing + 1e-3 * d * jitter(),
+                    y + 1e-3 * d * jitter().abs(),
+                    (b as f64 + 0.5) * spacing + 1e-3 * d * jitter(),
+                ]);
+            }
+        }
+    }
+    scene.particles = positions.len();
+    let radii = vec![d / 2.0; positions.len()];
+    Simulation::from_arrangement(scene, positions, radii).unwrap()
+}
+
+/// A worker whose rows hold many pairs steps each group of its particles
+/// as soon as the pair pass has done every pair of the group (see
+/// `team::Tiles`), instead of after the whole pass. Each particle's step
+/// and each pair's forces are the same operations on the same values
+/// either way, so nothing may change by a bit: positions, velocities,
+/// spins, contact histories and the reported energies, on one, two and
+/// three workers, with and without cohesion. A block in contact makes
+/// every group's pairs exert forces, so a group stepped a tile early (its
+/// pairs then read a drifted position, or its gather last step's lines)
+/// would change bits.
+#[test]
+fn a_pass_in_tiles_gives_the_bits_of_one_pass() {
+    for hamaker_j in [0.0, 6.5e-20] {
+        let run = |threads: usize, tile_from_pairs: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| {
+                let mut sim = a_block_in_contact(hamaker_j);
+                sim.tile_from_pairs = tile_from_pairs;
+                let mut history = Vec::new();
+                let status = sim
+                    .run(Some(1000), 50, &AtomicBool::new(false), &mut |_| {}, &mut history)
+                    .unwrap();
+                assert_eq!(status, RunStatus::StepsDone);
+                let touching = sim
+                    .neighbours
+                    .history
+                    .iter()
+                    .filter(|h| h.iter().any(|&c| c != 0.0))
+                    .count();
+                assert!(touching > 600, "{touching} pairs in contact at the end");
+                let p = &sim.particles;
+                let state = bits(
+                    &[
+                        p.position.clone(),
+                        p.velocity.clone(),
+                        p.omega.clone(),
+                        sim.neighbours.history.clone(),
+                    ]
+                    .concat(),
+                );
+                let energies: Vec<u64> = history.iter().map(|h| h.kinetic_energy_j.to_bits()).collect();
+                (state, energies, sim.tiled_groups)
+            })
+        };
+        for threads in [1, 2, 3] {
+            let (whole, whole_energies, untiled) = run(threads, usize::MAX);
+            assert_eq!(untiled, 0, "no tiles above every worker's pair count");
+            let (tiled, tiled_energies, groups) = run(threads, 0);
+            // 900 particles are 15 groups: most steps must step some early.
+            assert!(
+                groups > 1000,
+                "{groups} groups stepped in tiles over 1000 steps on {threads} threads"
+            );
+            assert!(
+                whole == tiled,
+                "state differs in tiles, {threads} threads, Ha {hamaker_j} J"
+            );
+            assert_eq!(whole_energies, tiled_energies, "{threads} threads, Ha {hamaker_j} J");
+        }
+    }
 }
 
 /// The kinetic energy a run reports every 100 steps (bits), on `threads`.
