@@ -1051,10 +1051,15 @@ fn steps(
                 let rows = first..(first + block_rows).min(range.end);
                 // A block of the worker's own taken in turn goes in tiles,
                 // each followed by the particles whose pairs are all done.
-                let in_turn =
-                    tiles.is_some() && owner == me && block * tiles.as_ref().map_or(0, |t| t.per_block) == tiles_done;
+                let in_turn = tiles
+                    .as_ref()
+                    .filter(|t| owner == me && block * t.per_block == tiles_done);
                 let mut worst = (0.0f64, 0usize);
-                let tile_rows = if in_turn { TILE_ROWS } else { rows.len().max(1) };
+                let tile_rows = if in_turn.is_some() {
+                    TILE_ROWS
+                } else {
+                    rows.len().max(1)
+                };
                 let mut tile_start = rows.start;
                 while tile_start < rows.end {
                     let tile = tile_start..(tile_start + tile_rows).min(rows.end);
@@ -1063,7 +1068,7 @@ fn steps(
                     if ratio > worst.0 {
                         worst = (ratio, particle);
                     }
-                    if let (true, Some(t)) = (in_turn, tiles.as_ref()) {
+                    if let Some(t) = in_turn {
                         tiles_done += 1;
                         times.pair_ns += lap(&mut mark);
                         while let Some((need, groups)) = t.order.get(ready) {
@@ -1077,7 +1082,7 @@ fn steps(
                         times.particle_ns += lap(&mut mark);
                     }
                 }
-                if let (true, Some(t)) = (in_turn, tiles.as_ref()) {
+                if let Some(t) = in_turn {
                     // Tiles a block holds: the block's count, not the row count's.
                     tiles_done = (block + 1) * t.per_block;
                 }
