@@ -752,7 +752,8 @@ struct Tiles {
 
 impl Tiles {
     /// The schedule of worker `me`: none unless in a run that does not keep
-    /// every pass.
+    /// every pass, with at least [`Team::tile_from_pairs`] pairs in the
+    /// worker's rows.
     fn of(shared: &Shared<'_>, me: usize, goal: Goal) -> Option<Tiles> {
         let team = &shared.team;
         let list = team.list;
