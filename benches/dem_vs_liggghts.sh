@@ -8,7 +8,10 @@
 # bench README asks, and the median ratio is printed; also the cost of van
 # der Waals (Ha = 6.5e-20 J) in dustcake on the same bed. THREADS=1 compares
 # one dustcake thread with one LIGGGHTS rank (per-core speed; the goal is
-# stated for 2).
+# stated for 2). Each repeat runs dustcake twice, with its adaptive skin (the
+# engine's default; at most the deck's 0.1 d) and with the deck's fixed skin
+# of 0.1 d (--adaptive-skin off), against one LIGGGHTS run; both ratios are
+# printed, the fixed one being the like-for-like scene.
 # Needs: Debian's liggghts and openmpi-bin (run.sh setup), python3 with numpy.
 set -euo pipefail
 HERE=$(cd "$(dirname "$0")/.." && pwd)
@@ -35,11 +38,12 @@ if [ ! -f "$OUT/bed_n$N.data" ]; then
 fi
 to_csv "$OUT/bed_n$N.data" "$OUT/bed_n$N.csv"
 
-dustcake_rate() { # phase hamaker
+dustcake_rate() { # phase hamaker [adaptive skin: on|off]
   local initial=$OUT/$1_n$N.csv; [ "$1" = fall ] && initial=$OUT/init_n$N.csv
   local dir; dir=$(mktemp -d "$OUT/run.XXXX"); rmdir "$dir"
   "$DUSTCAKE" dem run --preset "$HERE/presets/bench/liggghts-scene.toml" --particles "$N" --box-side "$L" \
-    --initial "$initial" --hamaker "$2" --steps "$STEPS" --threads "$THREADS" --quiet --out "$dir" >/dev/null || true
+    --initial "$initial" --hamaker "$2" --adaptive-skin "${3:-on}" --steps "$STEPS" --threads "$THREADS" \
+    --quiet --out "$dir" >/dev/null || true
   awk -F' = ' '/^particle_steps_per_second/ {print $2}' "$dir/run.toml"; rm -rf "$dir"
 }
 liggghts_rate() { bash "$BENCH/run.sh" "$1" "$THREADS" | awk '{print $1}'; }
@@ -49,16 +53,18 @@ liggghts_rate() { bash "$BENCH/run.sh" "$1" "$THREADS" | awk '{print $1}'; }
 # descheduled peer. Each repeat's line shows what it lost.
 steal_s() { awk '/^cpu / {printf "%.1f", $9 / 100}' /proc/stat; }
 
+median() { printf "%s\n" "$@" | sort -g | awk '{a[NR]=$1} END {print (NR % 2) ? a[(NR+1)/2] : (a[NR/2] + a[NR/2+1]) / 2}'; }
 for phase in fall bed; do
-  ratios=()
+  ratios=(); fixed_ratios=()
   for r in $(seq "$REPEATS"); do
-    s0=$(steal_s); d=$(dustcake_rate "$phase" 0); s1=$(steal_s); l=$(liggghts_rate "$phase"); s2=$(steal_s)
+    s0=$(steal_s); d=$(dustcake_rate "$phase" 0 on); f=$(dustcake_rate "$phase" 0 off); s1=$(steal_s)
+    l=$(liggghts_rate "$phase"); s2=$(steal_s)
     ratios+=("$(awk -v d="$d" -v l="$l" 'BEGIN {print d / l}')")
-    printf "%-4s N=%-5s repeat %s: dustcake %.3e, LIGGGHTS %.3e particle-steps/s (%s thread/rank; steal %.1f s, %.1f s)\n" \
-      "$phase" "$N" "$r" "$d" "$l" "$THREADS" "$(awk -v a="$s0" -v b="$s1" 'BEGIN {print b - a}')" "$(awk -v a="$s1" -v b="$s2" 'BEGIN {print b - a}')"
+    fixed_ratios+=("$(awk -v d="$f" -v l="$l" 'BEGIN {print d / l}')")
+    printf "%-4s N=%-5s repeat %s: dustcake %.3e (fixed 0.1 d skin %.3e), LIGGGHTS %.3e particle-steps/s (%s thread/rank; steal %.1f s, %.1f s)\n" \
+      "$phase" "$N" "$r" "$d" "$f" "$l" "$THREADS" "$(awk -v a="$s0" -v b="$s1" 'BEGIN {print b - a}')" "$(awk -v a="$s1" -v b="$s2" 'BEGIN {print b - a}')"
   done
-  median=$(printf "%s\n" "${ratios[@]}" | sort -g | awk '{a[NR]=$1} END {print (NR % 2) ? a[(NR+1)/2] : (a[NR/2] + a[NR/2+1]) / 2}')
-  echo "$phase N=$N: median dustcake/LIGGGHTS = $median (goal >= 2)"
+  echo "$phase N=$N: median dustcake/LIGGGHTS = $(median "${ratios[@]}"), with the fixed 0.1 d skin $(median "${fixed_ratios[@]}") (goal >= 2)"
 done
 vdw=$(dustcake_rate bed 6.5e-20); novdw=$(dustcake_rate bed 0)
 echo "bed N=$N in dustcake: van der Waals on $vdw, off $novdw particle-steps/s (cost $(awk -v a="$vdw" -v b="$novdw" 'BEGIN {printf "%.0f", 100 * (b / a - 1)}') %)"

@@ -145,9 +145,12 @@ pub struct DemRunArgs {
     /// Dielectric constant of the particles (Pauthenier charge).
     #[arg(long)]
     pub dielectric_constant: Option<f64>,
-    /// Verlet skin as a fraction of the median diameter.
+    /// Verlet skin as a fraction of the median diameter (with an adaptive skin, the largest).
     #[arg(long)]
     pub skin_fraction: Option<f64>,
+    /// Choose each neighbour list's skin from how fast the particles move (changes no result, only speed): on or off.
+    #[arg(long, value_name = "ON|OFF", value_parser = clap::builder::BoolishValueParser::new())]
+    pub adaptive_skin: Option<bool>,
     /// Settled when the fastest particle stays below this fraction of the characteristic impact speed ...
     #[arg(long)]
     pub settle_speed_fraction: Option<f64>,
@@ -243,6 +246,9 @@ impl DemRunArgs {
         }
         if let Some(on) = self.corner_quarters {
             scene.field.corner_quarters = on;
+        }
+        if let Some(on) = self.adaptive_skin {
+            scene.run.adaptive_skin = on;
         }
         if let Some(name) = &self.name {
             scene.name = name.clone();
@@ -1023,6 +1029,7 @@ pub(crate) mod tests {
             ("--image-force", "off", "field.image_force", Boolean(false)),
             ("--time-step-fraction", "0.1", "run.time_step_fraction", Float(0.1)),
             ("--skin-fraction", "0.2", "run.skin_fraction", Float(0.2)),
+            ("--adaptive-skin", "off", "run.adaptive_skin", Boolean(false)),
             (
                 "--settle-speed-fraction",
                 "0.002",

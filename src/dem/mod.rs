@@ -262,7 +262,7 @@ pub struct Constants {
     pub effective_shear_modulus_pa: f64,
     /// Van der Waals cut-off separation [m].
     pub vdw_cutoff_m: f64,
-    /// Verlet skin [m].
+    /// Verlet skin of the current neighbour list [m].
     pub skin_m: f64,
     /// Characteristic impact speed `sqrt(2 a_E 10 d)` [m/s].
     pub characteristic_speed: f64,
@@ -458,6 +458,95 @@ pub struct Simulation {
     tile_from_pairs: usize,
     /// Groups of particles stepped in tiles so far (see `team::Tiles`).
     tiled_groups: u64,
+    /// How each list's skin is chosen.
+    skin_rule: SkinRule,
+    /// The step from whose drift on the current list serves (0 for the
+    /// first list, built before the drift of step 1).
+    list_from_step: u64,
+}
+
+/// How a neighbour list's skin is chosen ([`RunControl::adaptive_skin`]).
+///
+/// Why: the skin trades the pairs every step screens against how often the
+/// list is built, and the best trade moves by a factor of twenty within one
+/// run. On the benchmark bed (N = 3500, at rest, 2 threads) a skin of 0.005 d
+/// instead of 0.1 d ran 13-37 % more particle-steps a second (5 builds in
+/// 5000 steps instead of 1: 8,024 touching pairs, 13,276 listed at 0.1 d),
+/// while the falling cloud ran as fast from 0.05 d to 0.2 d (381 builds in
+/// 50,000 steps at 0.1 d) and slowed at 0.02 d (1,869 builds).
+///
+/// The rule: a list should serve about [`SkinRule::TARGET_STEPS`] steps, so
+/// its skin is twice the distance the fastest particle (less the common
+/// drift) covers in that many steps at the rate measured under the last
+/// list, between a twentieth of the scene's skin and all of it. A first list
+/// takes the rate from the particles' speeds. Every input is a count or a
+/// position, never a clock, so the skins (and with them the order of the
+/// particles' slots, which the kinetic energy's sum follows) are the same
+/// on every run of a scene. A rate that rises is caught by the displacement
+/// test itself, which builds again as soon as a particle has moved half of
+/// whatever skin the list has.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct SkinRule {
+    /// The largest skin (the scene's) [m].
+    pub max_m: f64,
+    /// Whether the skin adapts; if not, every list has `max_m`.
+    pub adaptive: bool,
+}
+
+impl SkinRule {
+    /// Steps a list should serve: a build costs the team about as much as
+    /// 20 screened pairs a particle (about 1.6 ms at N = 3500 on 2 threads,
+    /// 381 builds in the benchmark fall), so at one build in 200 steps the
+    /// builds are a few per cent of the steps.
+    pub const TARGET_STEPS: f64 = 200.0;
+    /// The smallest skin as a fraction of the largest.
+    pub const MIN_FRACTION: f64 = 0.05;
+
+    /// The skin [m] for a list whose particles move at most `rate` metres a
+    /// step relative to their common drift.
+    pub fn skin_for_rate(&self, rate_m_per_step: f64) -> f64 {
+        if !self.adaptive {
+            return self.max_m;
+        }
+        let wanted = 2.0 * rate_m_per_step * Self::TARGET_STEPS;
+        wanted.clamp(Self::MIN_FRACTION * self.max_m, self.max_m)
+    }
+
+    /// The skin of the next list when the current one, of skin `skin_m`,
+    /// served `steps` drifts and ended with the largest squared displacement
+    /// `moved_sq` (infinite when a free particle reached the plate: then
+    /// no particle had yet moved half the skin, an upper bound).
+    pub fn next_skin(&self, skin_m: f64, moved_sq: f64, steps: u64) -> f64 {
+        let moved = if moved_sq.is_finite() {
+            moved_sq.sqrt()
+        } else {
+            0.5 * skin_m
+        };
+        self.skin_for_rate(moved / steps.max(1) as f64)
+    }
+}
+
+/// What a team needs to choose the skin of the list it builds as its
+/// segment ends (see [`SkinRule`]).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct SkinChoice {
+    pub rule: SkinRule,
+    /// The current list's skin [m].
+    pub skin_m: f64,
+    /// The step from whose drift on the current list serves.
+    pub list_from_step: u64,
+    /// The van der Waals cut-off, the rest of a list's reach [m].
+    pub vdw_cutoff_m: f64,
+}
+
+impl SkinChoice {
+    /// The next list's reach [m] when the segment ends after `steps` steps
+    /// (the drift of step `steps + 1` done) with the largest squared
+    /// displacement `moved_sq`.
+    pub fn next_reach(&self, moved_sq: f64, steps: u64) -> f64 {
+        let served = (steps + 1).saturating_sub(self.list_from_step);
+        self.vdw_cutoff_m + self.rule.next_skin(self.skin_m, moved_sq, served)
+    }
 }
 
 /// Where a simulation's wall time went, for speed work and for the run's
@@ -529,8 +618,13 @@ impl Simulation {
         let effective_modulus_pa = forces::effective_modulus(material.youngs_modulus_pa, material.poisson_ratio);
         let vdw_cutoff_m = vdw_cutoff_gap(&scene);
         let median = scene.sizes.median_m();
-        let skin_m = scene.run.skin_fraction * median;
-        check_box(side, max_radius, vdw_cutoff_m + skin_m)?;
+        let skin_rule = SkinRule {
+            max_m: scene.run.skin_fraction * median,
+            adaptive: scene.run.adaptive_skin,
+        };
+        check_box(side, max_radius, vdw_cutoff_m + skin_rule.max_m)?;
+        // The particles start at rest.
+        let skin_m = skin_rule.skin_for_rate(0.0);
         let mut particles = Particles::default();
         for (&p, &r) in positions.iter().zip(&radii) {
             let mass = material.density_kg_per_m3 * 4.0 / 3.0 * std::f64::consts::PI * r.powi(3);
@@ -661,6 +755,8 @@ impl Simulation {
             reference_drift: team::ReferenceDrift::default(),
             tile_from_pairs: team::TILE_FROM_PAIRS,
             tiled_groups: 0,
+            skin_rule,
+            list_from_step: 0,
         };
         let build = std::time::Instant::now();
         simulation.neighbours.rebuild(
@@ -790,7 +886,13 @@ impl Simulation {
                 tile_from_pairs: self.tile_from_pairs,
             };
             self.timing.segment_setup_s += setup.elapsed().as_secs_f64();
-            let prebuild = team::Prebuild::new(self.geometry, threads);
+            let skin = SkinChoice {
+                rule: self.skin_rule,
+                skin_m: self.constants.skin_m,
+                list_from_step: self.list_from_step,
+                vdw_cutoff_m: self.constants.vdw_cutoff_m,
+            };
+            let prebuild = team::Prebuild::new(self.geometry, skin, threads);
             let (end, after, times) = team::run_segment(
                 shared,
                 owns,
@@ -833,17 +935,27 @@ impl Simulation {
             self.deposited = clock.deposited;
             self.timing.segment_setup_s += handback.elapsed().as_secs_f64();
             match end {
-                team::End::Rebuild => {
+                team::End::Rebuild { moved_sq } => {
                     let build = std::time::Instant::now();
                     match prebuild.take() {
                         Some((plan, rows)) => self.neighbours.finish(plan, rows),
-                        None => self.neighbours.rebuild(
-                            &self.particles.position,
-                            &self.particles.radius,
-                            &self.geometry,
-                            self.chunks,
-                        ),
+                        None => {
+                            // The team built nothing (a list that did not know
+                            // every particle): the same choice of skin here.
+                            self.geometry.reach = skin.next_reach(moved_sq, self.steps);
+                            self.neighbours.rebuild(
+                                &self.particles.position,
+                                &self.particles.radius,
+                                &self.geometry,
+                                self.chunks,
+                            )
+                        }
                     }
+                    self.geometry.reach = self.neighbours.reach;
+                    self.constants.skin_m = self.neighbours.reach - self.constants.vdw_cutoff_m;
+                    // Its reference positions are those after the drift of
+                    // step `steps + 1`.
+                    self.list_from_step = self.steps + 1;
                     self.timing.neighbour_build_s += build.elapsed().as_secs_f64();
                     // A segment ends for a build after the drift of the
                     // step after the last it counted.

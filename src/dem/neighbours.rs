@@ -82,6 +82,9 @@ pub struct NeighbourList {
     pub gather: Vec<u32>,
     /// Builds so far.
     pub builds: u64,
+    /// The pair range beyond contact this list was built for (the van der
+    /// Waals cut-off plus its skin, see [`Geometry::reach`]) [m].
+    pub reach: f64,
     /// Whether each slot holds a free particle: one with no pair in the
     /// list, further from the plate than the reach. Until the next build
     /// it can touch nothing and feel no van der Waals pull (it moves less
@@ -367,6 +370,7 @@ impl NeighbourList {
             owners[row[0]..row[1]].fill(a as u32);
         }
         *self = NeighbourList {
+            reach: geometry.reach,
             order,
             rank,
             offsets,

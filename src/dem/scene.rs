@@ -179,8 +179,16 @@ impl Default for FieldSpec {
 pub struct RunControl {
     /// Time step as a fraction of the Rayleigh time of the smallest particle.
     pub time_step_fraction: f64,
-    /// Verlet skin as a fraction of the median diameter.
+    /// Verlet skin as a fraction of the median diameter; with
+    /// `adaptive_skin`, the largest skin a list is built with.
     pub skin_fraction: f64,
+    /// Choose each neighbour list's skin from how fast the particles moved
+    /// under the last one, between a twentieth of `skin_fraction` and all of
+    /// it (see `dem::SkinRule`). The skin changes no result: a listed pair
+    /// apart exerts nothing, so particles and contacts keep their bits
+    /// either way; it sets how many pairs each step screens against how
+    /// often the list is built.
+    pub adaptive_skin: bool,
     /// Settled when the fastest particle stays below this fraction of the
     /// characteristic impact speed `sqrt(2 a_E 10 d)` ... The default is 1 %:
     /// on the validation grid's nine scenes (1, 10, 100 um x 1e4, 1e5, 1e6
@@ -203,6 +211,7 @@ impl Default for RunControl {
         RunControl {
             time_step_fraction: 0.2,
             skin_fraction: 0.1,
+            adaptive_skin: true,
             settle_speed_fraction: 1e-2,
             settle_steps: 2000,
             max_time_factor: 40.0,

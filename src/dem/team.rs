@@ -503,14 +503,17 @@ fn lap(mark: &mut std::time::Instant) -> u64 {
 /// [`NeighbourList::finish`].
 pub(super) struct Prebuild {
     geometry: Geometry,
+    /// How the next list's skin is chosen.
+    skin: super::SkinChoice,
     plan: std::sync::OnceLock<Plan>,
     rows: Vec<std::sync::Mutex<Option<Rows>>>,
 }
 
 impl Prebuild {
-    pub(super) fn new(geometry: Geometry, threads: usize) -> Prebuild {
+    pub(super) fn new(geometry: Geometry, skin: super::SkinChoice, threads: usize) -> Prebuild {
         Prebuild {
             geometry,
+            skin,
             plan: std::sync::OnceLock::new(),
             rows: (0..threads.max(1)).map(|_| std::sync::Mutex::new(None)).collect(),
         }
@@ -536,7 +539,7 @@ impl Prebuild {
 /// second thread: waking a sleeping thread on this project's virtual
 /// machines takes 0.1-0.2 ms, as long as the half it would build. The list
 /// is the one a build after the segment makes, slot for slot.
-fn prebuild(shared: &Shared<'_>, me: usize, times: &mut PhaseTimes) {
+fn prebuild(shared: &Shared<'_>, me: usize, times: &mut PhaseTimes, moved_sq: f64, steps: u64) {
     let team = &shared.team;
     let Some(pre) = shared.prebuild else {
         return;
@@ -557,8 +560,12 @@ fn prebuild(shared: &Shared<'_>, me: usize, times: &mut PhaseTimes) {
             positions[i as usize] = team.kinematics.position(slot);
             radii[i as usize] = team.radius[slot];
         }
+        let geometry = Geometry {
+            reach: pre.skin.next_reach(moved_sq, steps),
+            ..pre.geometry
+        };
         // Only worker 0 sets it, once a segment.
-        let _ = pre.plan.set(Plan::new(&positions, &radii, &pre.geometry));
+        let _ = pre.plan.set(Plan::new(&positions, &radii, &geometry));
     }
     shared.barrier.wait();
     if let Some(plan) = pre.plan.get() {
@@ -582,7 +589,9 @@ fn prebuild(shared: &Shared<'_>, me: usize, times: &mut PhaseTimes) {
 pub(super) enum End {
     /// A particle moved half the skin (less the common drift), or a free one
     /// came within the plate's reach: rebuild and go on from the forces.
-    Rebuild,
+    /// With the largest squared displacement the test saw [m^2] (infinite
+    /// for the plate's reach).
+    Rebuild { moved_sq: f64 },
     /// The goal is reached (with the run's status for `Goal::Run`).
     Done(Option<RunStatus>),
     /// Kinetic energy beyond the budget: the caller names the fastest particle.
@@ -995,8 +1004,8 @@ fn steps(
             times.wait_ns += lap(&mut mark);
             let moved = shared.slots.iter().map(|s| load_f64(&s.moved_sq)).fold(0.0, f64::max);
             if moved > 0.25 * skin * skin || team.list_stale {
-                prebuild(shared, me, times);
-                return (End::Rebuild, clock);
+                prebuild(shared, me, times, moved, clock.steps);
+                return (End::Rebuild { moved_sq: moved }, clock);
             }
         }
         at = Start::Drift;
@@ -1104,7 +1113,10 @@ fn steps(
                 .map(|b| (load_f64(&b[0]), b[1].load(RELAXED) as usize)),
         );
         let particle = number(team, particle);
-        if let Err(e) = check_overlap(team, clock.steps, ratio, particle) {
+        // These are the forces of the step the particle pass completes (the
+        // clock counts it there), or of the initial state.
+        let this_step = clock.steps + u64::from(kick_after);
+        if let Err(e) = check_overlap(team, this_step, ratio, particle) {
             catch_up_free(shared, own, states, free_sums, free_passes, block_drifts);
             publish_free(shared, own, states, free_sums, carried);
             return (End::Failed(e), clock);
@@ -1260,8 +1272,8 @@ fn steps(
             if moved > 0.25 * skin * skin || team.list_stale {
                 catch_up_free(shared, own, states, free_sums, free_passes, block_drifts);
                 publish_free(shared, own, states, free_sums, carried);
-                prebuild(shared, me, times);
-                return (End::Rebuild, clock);
+                prebuild(shared, me, times, moved, clock.steps);
+                return (End::Rebuild { moved_sq: moved }, clock);
             }
             at = Start::Forces;
         }

@@ -1247,14 +1247,15 @@ fn a_collision_carried_by_a_common_motion_keeps_its_list_and_its_restitution() {
 /// adds zeros, and every pair that can interact is listed whatever the
 /// skin. So the same cohesive run with a skin four times the default's,
 /// which builds its list far less often, leaves every particle with the
-/// same bits.
+/// same bits; so does an adaptive skin, which builds it at other steps.
 #[test]
 fn when_the_list_is_built_changes_no_particle_bits() {
-    let outcome = |skin_fraction: f64| {
+    let outcome = |skin_fraction: f64, adaptive: bool| {
         let mut scene = DemScene::default();
         scene.particles = 300;
         scene.field.field_v_per_m = 1e6;
         scene.run.skin_fraction = skin_fraction;
+        scene.run.adaptive_skin = adaptive;
         let mut sim = Simulation::new(scene).unwrap();
         let cancel = AtomicBool::new(false);
         sim.run(Some(4000), 1000, &cancel, &mut |_| {}, &mut Vec::new())
@@ -1266,10 +1267,46 @@ fn when_the_list_is_built_changes_no_particle_bits() {
             sim.neighbours.builds,
         )
     };
-    let (x1, v1, builds1) = outcome(0.1);
-    let (x4, v4, builds4) = outcome(0.4);
+    let (x1, v1, builds1) = outcome(0.1, false);
+    let (x4, v4, builds4) = outcome(0.4, false);
+    let (xa, va, builds_adaptive) = outcome(0.1, true);
     assert!(builds4 < builds1, "{builds4} builds against {builds1}");
+    assert_ne!(builds_adaptive, builds1, "the adaptive skin built at the same steps");
     assert!(x1 == x4 && v1 == v4, "the bits differ");
+    assert!(x1 == xa && v1 == va, "the bits differ with the adaptive skin");
+}
+
+/// The adaptive skin's rule (`SkinRule`): a list should serve 200 steps,
+/// so a sphere moving at a steady speed v, alone in the box, gets twice
+/// the distance it covers in 200 steps, 400 v dt, as soon as one list has
+/// measured its speed (the first list, built at rest, has the smallest
+/// skin). A sphere at rest keeps the smallest skin, and one too fast for
+/// the largest skin gets the largest.
+#[test]
+fn an_adaptive_skin_is_what_a_steady_sphere_covers_in_200_steps() {
+    let scene = bare_scene();
+    let largest = scene.run.skin_fraction * 2.0 * R;
+    let mid = 0.5 * scene.box_side_m();
+    let skin_after = |fraction_of_largest: f64| {
+        let mut sim = Simulation::from_arrangement(scene.clone(), vec![[mid, 1.0, mid]], vec![R]).unwrap();
+        let first = sim.constants.skin_m / largest;
+        assert!(
+            (first - 0.05).abs() < 1e-12,
+            "the first list's skin: {first} of the largest"
+        );
+        let speed = fraction_of_largest * largest / (400.0 * sim.dt());
+        sim.particles.velocity = vec![[speed, 0.0, 0.0]];
+        sim.run(Some(2000), 1000, &AtomicBool::new(false), &mut |_| {}, &mut Vec::new())
+            .unwrap();
+        sim.constants.skin_m / largest
+    };
+    for (fraction, expected) in [(0.0, 0.05), (0.5, 0.5), (3.0, 1.0)] {
+        let skin = skin_after(fraction);
+        assert!(
+            (skin - expected).abs() < 1e-9,
+            "a sphere covering {fraction} of the largest skin in 400 steps: a skin of {skin} of it"
+        );
+    }
 }
 
 #[test]
@@ -1341,17 +1378,30 @@ fn a_collision_between_chunks_reaches_both_spheres_and_its_restitution() {
 /// passes over a pair apart until the particles may have moved far enough
 /// to touch, as `data/bench/pair-skip.patch` does, meets its tightest case
 /// here: head on, each sphere moves at exactly that bound, so a look one
-/// step late misses the impact.)
+/// step late misses the impact.) With an adaptive skin the first list's is
+/// a twentieth of 0.1 d, so the pair is not listed at first: the
+/// displacement test must build the list again in time.
 #[test]
 fn a_pair_apart_is_looked_at_again_in_time_for_its_impact() {
+    for adaptive in [false, true] {
+        a_pair_apart_is_looked_at_again_in_time(adaptive);
+    }
+}
+
+fn a_pair_apart_is_looked_at_again_in_time(adaptive: bool) {
     let mut scene = bare_scene();
     scene.material.restitution = 0.5;
+    scene.run.adaptive_skin = adaptive;
     let mid = 0.5 * scene.box_side_m();
     let gap = 0.16 * R;
     let positions = vec![[mid - R - 0.5 * gap, 1.0, mid], [mid + R + 0.5 * gap, 1.0, mid]];
     let fresh = || {
         let mut sim = Simulation::from_arrangement(scene.clone(), positions.clone(), vec![R, R]).unwrap();
-        assert!(gap < sim.constants.skin_m, "the pair is listed");
+        assert_eq!(
+            gap < sim.constants.skin_m,
+            !adaptive,
+            "the pair is listed with the fixed skin only"
+        );
         let closing = gap / (200.5 * sim.dt());
         sim.particles.velocity = vec![[0.5 * closing, 0.0, 0.0], [-0.5 * closing, 0.0, 0.0]];
         sim
@@ -1374,4 +1424,32 @@ fn a_pair_apart_is_looked_at_again_in_time_for_its_impact() {
     assert_eq!(stepped.particles.contacts[0], 1, "still touching at 260");
     assert_eq!(bits(&ran.particles.position), bits(&stepped.particles.position));
     assert_eq!(bits(&ran.particles.velocity), bits(&stepped.particles.velocity));
+}
+
+/// A list ended by a free sphere reaching the plate's reach, not by the
+/// displacement test, has no displacement to measure (the test reports it
+/// as infinite); no sphere had yet moved half the skin, so the rate taken
+/// is that bound: half the skin over the steps served. A fixed skin is the
+/// largest whatever the rate.
+#[test]
+fn a_list_ended_at_the_plate_takes_half_its_skin_as_the_distance_moved() {
+    let rule = SkinRule {
+        max_m: 1e-6,
+        adaptive: true,
+    };
+    let skin = 2e-7;
+    let from_bound = rule.next_skin(skin, f64::INFINITY, 50);
+    assert!(
+        (from_bound - 2.0 * (0.5 * skin / 50.0) * 200.0).abs() < 1e-20,
+        "{from_bound}"
+    );
+    let measured = rule.next_skin(skin, (2e-8f64).powi(2), 100);
+    assert!((measured - 2.0 * 2e-10 * 200.0).abs() < 1e-20, "{measured}");
+    let at_rest = rule.next_skin(skin, 0.0, 100);
+    assert!((at_rest - 0.05 * 1e-6).abs() < 1e-20, "{at_rest}");
+    let fixed = SkinRule {
+        adaptive: false,
+        ..rule
+    };
+    assert_eq!(fixed.next_skin(skin, 0.0, 100).to_bits(), 1e-6f64.to_bits());
 }
