@@ -470,10 +470,12 @@ pub struct Simulation {
 /// Why: the skin trades the pairs every step screens against how often the
 /// list is built, and the best trade moves by a factor of twenty within one
 /// run. On the benchmark bed (N = 3500, at rest, 2 threads) a skin of 0.005 d
-/// instead of 0.1 d ran 13-37 % more particle-steps a second (5 builds in
-/// 5000 steps instead of 1: 8,024 touching pairs, 13,276 listed at 0.1 d),
-/// while the falling cloud ran as fast from 0.05 d to 0.2 d (381 builds in
-/// 50,000 steps at 0.1 d) and slowed at 0.02 d (1,869 builds).
+/// instead of 0.1 d ran 22-35 % more particle-steps a second in two sweeps
+/// (5 builds in 5000 steps instead of 1; 8,024 touching pairs, 13,276
+/// listed at 0.1 d and 9,325 at 0.005 d: a pair apart cost about 41 ns a
+/// step), while the falling cloud ran as fast from 0.05 d to 0.2 d (381
+/// builds in 50,000 steps at 0.1 d) and slowed at 0.02 d (1,869 builds).
+/// Records in `data/bench/dem-timing.txt`.
 ///
 /// The rule: a list should serve about [`SkinRule::TARGET_STEPS`] steps, so
 /// its skin is twice the distance the fastest particle (less the common
