@@ -607,6 +607,9 @@ fn a_failed_run_leaves_every_particle_where_the_failing_step_found_it() {
             reason.contains("overlap") && (*particle == i || *particle == j),
             "{run_error}"
         );
+        // The pair's overlap is found in the forces of the step that fails,
+        // which the clock has not counted: the error names that step.
+        assert_eq!(*step, run.steps + 1, "{run_error}");
         assert_eq!(run_error.to_string(), step_error.to_string());
         assert_eq!(bits(&run.particles.position), bits(&stepped.particles.position));
         assert_eq!(bits(&run.particles.velocity), bits(&stepped.particles.velocity));
