@@ -480,8 +480,8 @@ pub struct Simulation {
 /// The rule: a list should serve about [`SkinRule::TARGET_STEPS`] steps, so
 /// its skin is twice the distance the fastest particle (less the common
 /// drift) covers in that many steps at the rate measured under the last
-/// list, between a twentieth of the scene's skin and all of it. A first list
-/// takes the rate from the particles' speeds. Every input is a count or a
+/// list, between a twentieth of the scene's skin and all of it. A first list,
+/// built with the particles at rest, has the smallest. Every input is a count or a
 /// position, never a clock, so the skins (and with them the order of the
 /// particles' slots, which the kinetic energy's sum follows) are the same
 /// on every run of a scene. A rate that rises is caught by the displacement
