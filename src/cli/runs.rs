@@ -283,6 +283,18 @@ fn show(args: &ShowArgs, out: &mut impl Write) -> anyhow::Result<Outcome> {
                     t.particle_pass_worker_s,
                     t.barrier_wait_worker_s
                 )?;
+                if t.listed_pair_steps > 0 || t.free_particle_steps > 0 || t.gathered_particle_steps > 0 {
+                    let steps = m.steps as f64;
+                    let share = |count: u64| 100.0 * count as f64 / (steps * m.particles as f64);
+                    writeln!(
+                        out,
+                        "work                 {:.0} listed pairs a step, {:.0} of them touching; particle-steps {:.1} % free, {:.1} % gathering pair forces",
+                        t.listed_pair_steps as f64 / steps,
+                        t.touching_pair_steps as f64 / steps,
+                        share(t.free_particle_steps),
+                        share(t.gathered_particle_steps)
+                    )?;
+                }
             }
             match &m.measurements {
                 None => writeln!(

@@ -570,6 +570,19 @@ pub struct StepTiming {
     /// Waiting at the barriers for the slowest worker, summed over the
     /// workers [worker-s]: the cost of an uneven split.
     pub barrier_wait_worker_s: f64,
+    /// What the passes worked on, summed over the steps (a segment that
+    /// failed and went again counted twice): listed pairs, each screened
+    /// every step...
+    pub listed_pair_steps: u64,
+    /// ...of which touching, each put through the contact law...
+    pub touching_pair_steps: u64,
+    /// ...and particle-steps taken on the free path (a chunk of particles
+    /// that can meet nothing before the next build steps on its own
+    /// state, a block of steps at a time)...
+    pub free_particle_steps: u64,
+    /// ...or in a chunk that gathered pair forces. The rest of the
+    /// particle-steps gathered nothing (every pair of their chunk apart).
+    pub gathered_particle_steps: u64,
 }
 
 impl StepTiming {
@@ -581,6 +594,10 @@ impl StepTiming {
             pair_pass_worker_s: self.pair_pass_worker_s - earlier.pair_pass_worker_s,
             particle_pass_worker_s: self.particle_pass_worker_s - earlier.particle_pass_worker_s,
             barrier_wait_worker_s: self.barrier_wait_worker_s - earlier.barrier_wait_worker_s,
+            listed_pair_steps: self.listed_pair_steps - earlier.listed_pair_steps,
+            touching_pair_steps: self.touching_pair_steps - earlier.touching_pair_steps,
+            free_particle_steps: self.free_particle_steps - earlier.free_particle_steps,
+            gathered_particle_steps: self.gathered_particle_steps - earlier.gathered_particle_steps,
         }
     }
 }
@@ -913,6 +930,10 @@ impl Simulation {
             self.timing.particle_pass_worker_s += times.particle_ns as f64 * 1e-9;
             self.timing.barrier_wait_worker_s += times.wait_ns as f64 * 1e-9;
             self.timing.neighbour_build_s += times.build_ns as f64 * 1e-9;
+            self.timing.listed_pair_steps += times.listed_pair_steps;
+            self.timing.touching_pair_steps += times.touching_pair_steps;
+            self.timing.free_particle_steps += times.free_particle_steps;
+            self.timing.gathered_particle_steps += times.gathered_particle_steps;
             self.tiled_groups += times.tiled_groups;
             if end.failed() && !keep_every_pass {
                 // Nothing of the segment is handed back yet: the particles,

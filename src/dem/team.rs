@@ -477,6 +477,14 @@ pub(super) struct PhaseTimes {
     /// Groups of particles stepped right after their tiles of the pair
     /// pass (see [`Tiles`]), summed over the steps.
     pub tiled_groups: u64,
+    /// Listed pairs screened, summed over the steps.
+    pub listed_pair_steps: u64,
+    /// Of those, the touching ones put through the contact law.
+    pub touching_pair_steps: u64,
+    /// Particle-steps taken on a free chunk's own path (see [`FreeSums`]).
+    pub free_particle_steps: u64,
+    /// Particle-steps whose chunk gathered pair forces (see [`Batch::pass`]).
+    pub gathered_particle_steps: u64,
 }
 
 impl PhaseTimes {
@@ -486,6 +494,10 @@ impl PhaseTimes {
         self.wait_ns += other.wait_ns;
         self.build_ns += other.build_ns;
         self.tiled_groups += other.tiled_groups;
+        self.listed_pair_steps += other.listed_pair_steps;
+        self.touching_pair_steps += other.touching_pair_steps;
+        self.free_particle_steps += other.free_particle_steps;
+        self.gathered_particle_steps += other.gathered_particle_steps;
     }
 }
 
@@ -1102,6 +1114,11 @@ fn steps(
             }
         }
         times.pair_ns += lap(&mut mark);
+        if kick_after {
+            times.listed_pair_steps += batch.listed;
+            times.touching_pair_steps += batch.touching;
+        }
+        (batch.listed, batch.touching) = (0, 0);
         shared.barrier.wait();
         times.wait_ns += lap(&mut mark);
         // Nobody claims again before the next pass's barrier.
@@ -1134,6 +1151,10 @@ fn steps(
                 }
             }
             None => particles!(0..own.range.len().div_ceil(GROUP)),
+        }
+        if kick_after {
+            times.free_particle_steps += stats.free as u64;
+            times.gathered_particle_steps += stats.gathered as u64;
         }
         free_passes += usize::from(carried);
         carried = kick_after && drift_ahead;
@@ -1425,6 +1446,7 @@ fn pair_pass(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, 
     // each row's pairs: rows hold few pairs, and a short inner loop's exit
     // was a mispredicted branch a row.
     let pairs = list.offsets[rows.start]..list.offsets[rows.end];
+    batch.listed += pairs.len() as u64;
     for pair in pairs.clone() {
         // The partner a few pairs on: partners lie ahead in slot order by
         // up to a layer of cells, beyond L2 at N = 28000, and in no order
@@ -1543,6 +1565,10 @@ struct Batch {
     /// N = 28000, half at N = 3500), and their gather read a line of
     /// zeros for each, scattered.
     pass: u64,
+    /// Pairs screened and pairs drained since the counts were last taken
+    /// into [`PhaseTimes`].
+    listed: u64,
+    touching: u64,
     input: lanes::ContactInputs,
     output: lanes::ContactOutputs,
 }
@@ -1554,6 +1580,7 @@ fn drain(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, wors
     if n == 0 {
         return;
     }
+    batch.touching += n as u64;
     let team = &shared.team;
     let kin = team.kinematics;
     let records = team.pairs;
@@ -1646,6 +1673,9 @@ struct ParticleStats {
     /// Largest squared displacement since the list was built, after the
     /// drift of the next step (zero when not drifted ahead).
     moved_sq: f64,
+    /// Particles stepped on the free path, and in chunks that gathered.
+    free: usize,
+    gathered: usize,
 }
 
 impl ParticleStats {
@@ -1656,6 +1686,8 @@ impl ParticleStats {
             wall_worst: (0.0, 0),
             bad: None,
             moved_sq: 0.0,
+            free: 0,
+            gathered: 0,
         }
     }
 
@@ -1676,6 +1708,8 @@ impl ParticleStats {
             (a, b) => a.or(b),
         };
         self.moved_sq = self.moved_sq.max(other.moved_sq);
+        self.free += other.free;
+        self.gathered += other.gathered;
     }
 }
 
@@ -1886,6 +1920,7 @@ fn particle_pass(
             // A free chunk steps a block ahead at the block's first step,
             // and then gives each step's sums, in the other loop's order
             // (it has no contacts, no plate and no shared stores).
+            stats.free += len;
             let offset = passes % FREE_BLOCK;
             if offset == 0 {
                 state.block_start = state.carried;
@@ -1920,6 +1955,7 @@ fn particle_pass(
                 prefetch_lines_ahead(team, start + len, range.end);
             }
             let gather = gathers(start);
+            stats.gathered += if gather { len } else { 0 };
             let work = if free {
                 &mut *state
             } else {
@@ -2615,6 +2651,8 @@ mod tests {
             wall_worst,
             bad,
             moved_sq,
+            free: deposited + 1,
+            gathered: 2 * deposited,
         };
         let parts = [
             part(1.0, 2, (0.3, 5), None, 0.1),
@@ -2631,6 +2669,7 @@ mod tests {
             assert_eq!(all.wall_worst, (0.3, 2), "{order:?}");
             assert_eq!(all.bad, Some(7), "{order:?}");
             assert_eq!(all.moved_sq.to_bits(), 0.5f64.to_bits());
+            assert_eq!((all.free, all.gathered), (6, 6), "counts add");
         }
         let mut none = ParticleStats::none();
         none.combine(&part(0.0, 0, (0.0, 0), None, 0.0));

@@ -960,6 +960,7 @@ fn the_timing_accounts_for_the_wall_time_of_a_run() {
         pair_pass_worker_s,
         particle_pass_worker_s,
         barrier_wait_worker_s,
+        ..
     } = timing;
     // One thread's seconds against the wall; the passes' worker-seconds
     // against the workers' wall.
@@ -979,6 +980,86 @@ fn the_timing_accounts_for_the_wall_time_of_a_run() {
         accounted <= 1.01 * wall_s && accounted >= 0.5 * wall_s,
         "the parts add to {accounted} s of a {wall_s} s run"
     );
+}
+
+/// The pairs in contact at positions `x`, counted over every pair (not
+/// from the list), with the minimum image across the periodic sides.
+fn overlapping_pairs(sim: &Simulation) -> u64 {
+    let (x, r) = (&sim.particles.position, &sim.particles.radius);
+    let (side_x, side_z) = (sim.constants.side_x_m, sim.constants.side_z_m);
+    let mut count = 0;
+    for i in 0..x.len() {
+        for j in i + 1..x.len() {
+            let d = [
+                super::neighbours::periodic(x[j][0] - x[i][0], side_x),
+                x[j][1] - x[i][1],
+                super::neighbours::periodic(x[j][2] - x[i][2], side_z),
+            ];
+            count += u64::from(dot(d, d).sqrt() < r[i] + r[j]);
+        }
+    }
+    count
+}
+
+/// The work a run reports is what its steps did: in a block of four
+/// layers pressed together, stepped one step at a time, the touching
+/// pair-steps are the pairs that overlap after each step (the positions
+/// the step's forces were computed at), counted over all pairs; the
+/// listed pair-steps are the pairs on the list each step used; and every
+/// particle-step gathered pair forces (every particle touches another),
+/// none on the free path (a step at a time has none).
+#[test]
+fn the_touching_pairs_counted_are_the_pairs_that_overlap_at_each_step() {
+    let mut sim = a_block_in_contact(0.0);
+    let before = sim.timing();
+    let (mut overlapping, mut listed) = (0u64, 0u64);
+    let steps = 20;
+    for _ in 0..steps {
+        sim.step().unwrap();
+        overlapping += overlapping_pairs(&sim);
+        listed += sim.neighbours.partners.len() as u64;
+    }
+    let work = sim.timing().since(&before);
+    assert!(overlapping > 600 * steps, "{overlapping} pair-steps in contact");
+    assert_eq!(work.touching_pair_steps, overlapping);
+    assert_eq!(work.listed_pair_steps, listed);
+    assert_eq!(work.gathered_particle_steps, 900 * steps);
+    assert_eq!(work.free_particle_steps, 0);
+}
+
+/// Sixteen spheres 3.75 d apart, falling together far above the plate,
+/// meet nothing: no pair is listed, no force is gathered, and every step
+/// of every particle but the first of each segment between list builds
+/// (which finds out that its chunk is free) is taken on the free path.
+#[test]
+fn a_cloud_that_meets_nothing_steps_on_the_free_path() {
+    let scene = bare_scene();
+    let side = scene.box_side_m();
+    let positions: Vec<[f64; 3]> = (0..16)
+        .map(|k| {
+            [
+                (k % 4) as f64 * 0.25 * side + 0.1 * side,
+                200.0 * R,
+                (k / 4) as f64 * 0.25 * side + 0.1 * side,
+            ]
+        })
+        .collect();
+    let n = positions.len() as u64;
+    let mut sim = Simulation::from_arrangement(scene, positions, vec![R; n as usize]).unwrap();
+    sim.particles.velocity = vec![[0.0, -0.2, 0.0]; n as usize];
+    let (before, builds_before) = (sim.timing(), sim.neighbours.builds);
+    let steps = 5000;
+    sim.run(Some(steps), 1000, &AtomicBool::new(false), &mut |_| {}, &mut Vec::new())
+        .unwrap();
+    let work = sim.timing().since(&before);
+    let segments = sim.neighbours.builds - builds_before + 1;
+    assert!(
+        sim.particles.position.iter().all(|p| p[1] > 100.0 * R),
+        "still far above the plate"
+    );
+    assert_eq!((work.listed_pair_steps, work.touching_pair_steps), (0, 0));
+    assert_eq!(work.gathered_particle_steps, 0);
+    assert_eq!(work.free_particle_steps, n * (steps - segments));
 }
 
 #[test]

@@ -76,6 +76,12 @@ fn a_fixed_step_run_writes_the_documented_folder() {
         assert!(value >= 0.0, "timing.{key} = {value}");
     }
     assert!(record["timing"]["particle_pass_worker_s"].as_float().unwrap() > 0.0);
+    // What the passes worked on: counts of pair-steps and particle-steps.
+    let count = |key: &str| record["timing"][key].as_integer().unwrap_or(-1);
+    assert!(count("touching_pair_steps") >= 0 && count("touching_pair_steps") <= count("listed_pair_steps"));
+    let particle_steps = 80 * record["steps"].as_integer().unwrap();
+    assert!(count("free_particle_steps") >= 0 && count("gathered_particle_steps") >= 0);
+    assert!(count("free_particle_steps") + count("gathered_particle_steps") <= particle_steps);
     let particles = read_gz(&run.join("particles.csv.gz"));
     assert_eq!(particles.lines().next(), Some("id,x,y,z,radius,vx,vy,vz"));
     assert_eq!(particles.lines().count(), 81);

@@ -65,6 +65,14 @@ fn a_sweep_stores_runs_that_list_verify_rerun_identically_and_resume() {
         shown.contains("sigma_eff / sigma_m") && shown.contains("cake depth") && shown.contains("list builds"),
         "{shown}"
     );
+    // What the passes worked on, for a run that settled a packing: pairs
+    // touched, and some particle-steps gathered their forces.
+    let work = shown.lines().find(|l| l.starts_with("work")).unwrap_or_default();
+    assert!(
+        work.contains("listed pairs a step") && work.contains("% gathering pair forces"),
+        "{shown}"
+    );
+    assert!(!work.contains(", 0 of them touching"), "{work}");
     // The same preset with another scene under the same ids is refused, not mixed in.
     let other =
         sweep_into(dir.path(), &SWEEP.replace("particles = 400", "particles = 420")).bad_input("different scene");
