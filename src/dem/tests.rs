@@ -982,8 +982,9 @@ fn the_timing_accounts_for_the_wall_time_of_a_run() {
     );
 }
 
-/// The pairs in contact at positions `x`, counted over every pair (not
-/// from the list), with the minimum image across the periodic sides.
+/// The pairs of particles in contact at the simulation's positions,
+/// counted over every pair (not from the list), with the minimum image
+/// across the periodic sides.
 fn overlapping_pairs(sim: &Simulation) -> u64 {
     let (x, r) = (&sim.particles.position, &sim.particles.radius);
     let (side_x, side_z) = (sim.constants.side_x_m, sim.constants.side_z_m);
