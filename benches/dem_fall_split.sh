@@ -27,6 +27,9 @@ dustcake_s() { # steps -> loop seconds
   local dir; dir=$(mktemp -d "$OUT/run.XXXX"); rmdir "$dir"
   "$DUSTCAKE" dem run --preset "$HERE/presets/bench/liggghts-scene.toml" --particles "$N" --box-side "$L" \
     --initial "$OUT/init_n$N.csv" --hamaker 0 --steps "$1" --threads "$THREADS" --quiet --out "$dir" >/dev/null 2>&1 || true
+  # A fall of a fixed step count ends "steps-done" and writes its record; no
+  # record means the run failed, and a ratio without it would be made up.
+  [ -f "$dir/run.toml" ] || { echo "dustcake's run of $1 steps wrote no run.toml" >&2; exit 1; }
   awk -F' = ' -v n="$N" -v s="$1" '/^particle_steps_per_second/ {printf "%.4f", n * s / $2}' "$dir/run.toml"; rm -rf "$dir"
 }
 liggghts_s() { # steps -> loop seconds
