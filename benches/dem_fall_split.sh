@@ -18,9 +18,7 @@ OUT=$HERE/target/dem-bench
 mkdir -p "$OUT"
 command -v liggghts >/dev/null || bash "$BENCH/run.sh" setup
 [ -f "$OUT/init_n$N.data" ] || (cd "$OUT" && python3 "$BENCH/gen_init.py" "$N" "$L" 1 "init_n$N" >/dev/null)
-# LIGGGHTS's data file (z normal to the wall) to dustcake's particles (y normal).
-awk 'BEGIN {print "x,y,z,radius"} /^Atoms/ {atoms=1; next} atoms && NF >= 7 {printf "%s,%s,%s,%.10e\n", $5, $7, $6, $3/2}' \
-  "$OUT/init_n$N.data" > "$OUT/init_n$N.csv"
+awk -f "$HERE/benches/liggghts_to_csv.awk" "$OUT/init_n$N.data" > "$OUT/init_n$N.csv"
 cargo build --release --quiet --manifest-path "$HERE/Cargo.toml"
 DUSTCAKE=$HERE/target/release/dustcake
 dustcake_s() { # steps -> loop seconds

@@ -25,11 +25,7 @@ python3 -c "import numpy" 2>/dev/null || pip install -q numpy
 cargo build --release --quiet --manifest-path "$HERE/Cargo.toml"
 DUSTCAKE=$HERE/target/release/dustcake
 
-# LIGGGHTS data file (id type diameter density x y z; z normal to the wall)
-# to dustcake particles (x, y normal to the plate, z).
-to_csv() {
-  awk 'BEGIN {print "x,y,z,radius"} /^Atoms/ {atoms=1; next} atoms && NF >= 7 {printf "%s,%s,%s,%.10e\n", $5, $7, $6, $3/2}' "$1" > "$2"
-}
+to_csv() { awk -f "$HERE/benches/liggghts_to_csv.awk" "$1" > "$2"; }
 [ -f "$OUT/init_n$N.data" ] || (cd "$OUT" && python3 "$BENCH/gen_init.py" "$N" "$L" 1 "init_n$N" >/dev/null)
 to_csv "$OUT/init_n$N.data" "$OUT/init_n$N.csv"
 if [ ! -f "$OUT/bed_n$N.data" ]; then
