@@ -1467,6 +1467,31 @@ fn pair_pass(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, 
         let reach = ri + rj + constants.vdw_cutoff_m;
         let apart = distance_sq >= reach * reach;
         let within_reach = !apart;
+        let flags_before = records.flags(pair);
+        if material.hamaker_j <= 0.0 {
+            // Without cohesion only a touching pair exerts a force, and a
+            // pair apart needs no distance: queue every pair within reach
+            // with its squared distance, and let the drain take the root
+            // and decide whether it touches (see `drain`).
+            batch.pending[batch.len] = Pending {
+                pair,
+                i,
+                j,
+                d,
+                distance: distance_sq,
+                gap: 0.0,
+                touched_before: flags_before & TOUCHING_FLAG != 0,
+                flags_before,
+            };
+            batch.len += usize::from(within_reach);
+            if apart && flags_before != 0 {
+                records.set_silent(pair);
+            }
+            if batch.len == lanes::LANES {
+                drain_within_reach(shared, law, batch, &mut worst);
+            }
+            continue;
+        }
         let distance = distance_sq.sqrt();
         let gap = distance - ri - rj;
         let touching = within_reach && gap < 0.0;
@@ -1477,7 +1502,6 @@ fn pair_pass(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, 
         // alone, see `PairRecords`); a touching one is also queued, with
         // whether it touched before, and written in full when its batch
         // is drained.
-        let flags_before = records.flags(pair);
         batch.pending[batch.len] = Pending {
             pair,
             i,
@@ -1486,6 +1510,7 @@ fn pair_pass(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, 
             distance,
             gap,
             touched_before: flags_before & TOUCHING_FLAG != 0,
+            flags_before,
         };
         batch.len += usize::from(touching);
         if material.hamaker_j > 0.0 {
@@ -1520,8 +1545,37 @@ fn pair_pass(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, 
             drain(shared, law, batch, &mut worst);
         }
     }
-    drain(shared, law, batch, &mut worst);
+    if material.hamaker_j <= 0.0 {
+        drain_within_reach(shared, law, batch, &mut worst);
+    } else {
+        drain(shared, law, batch, &mut worst);
+    }
     worst
+}
+
+/// The drain of a pass without cohesion, whose batch holds every pair
+/// within reach with its squared distance in `distance`: takes the root
+/// and the gap exactly as the screening of a cohesive pass does, keeps the
+/// pairs that touch, in order, and silences any other (a pair whose
+/// squared distance rounds below the sum of radii but whose gap does not).
+fn drain_within_reach(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, worst: &mut (f64, usize)) {
+    let team = &shared.team;
+    let records = team.pairs;
+    let mut kept = 0;
+    for k in 0..batch.len {
+        let mut p = batch.pending[k];
+        let (ri, rj) = (team.radius[p.i], team.radius[p.j]);
+        p.distance = p.distance.sqrt();
+        p.gap = p.distance - ri - rj;
+        if p.gap < 0.0 {
+            batch.pending[kept] = p;
+            kept += 1;
+        } else if p.flags_before != 0 {
+            records.set_silent(p.pair);
+        }
+    }
+    batch.len = kept;
+    drain(shared, law, batch, worst);
 }
 
 /// Marks the chunks of slots `i` and `j`, a pair that exerts a force, as
@@ -1548,6 +1602,8 @@ struct Pending {
     gap: f64,
     /// Whether it touched at the last step (so its history counts).
     touched_before: bool,
+    /// Its line's flags word as the last step left it.
+    flags_before: u64,
 }
 
 #[derive(Default)]
