@@ -1472,7 +1472,7 @@ fn pair_pass(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, 
             // Without cohesion only a touching pair exerts a force, and a
             // pair apart needs no distance: queue every pair within reach
             // with its squared distance, and let the drain take the root
-            // and decide whether it touches (see `drain`).
+            // and decide whether it touches (see `drain_within_reach`).
             batch.pending[batch.len] = Pending {
                 pair,
                 i,
