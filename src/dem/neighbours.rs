@@ -21,17 +21,20 @@
 use rayon::prelude::*;
 
 /// Minimum-image difference along a periodic side of length `side`, for
-/// coordinates wrapped into `[0, side)` (so `|delta| < side`). Branches, not
-/// `round`, which is a library call on the baseline x86-64 target.
+/// coordinates wrapped into `[0, side)` (so `|delta| < side`). Selects, not
+/// `round` (a library call on the baseline x86-64 target) and not branches:
+/// the pair pass takes this twice a listed pair, and a pair across a side
+/// is a coin the branch predictor loses. Both shifted values are computed
+/// and one is picked, so the result is the branches' bit for bit (a delta
+/// above half a side, shifted down, cannot also be below minus half).
+/// Benchmark bed N = 3500, 1 thread, against the branches (six pairs of
+/// runs, twenty-ninth session): 1.024; fall 1.018.
 #[inline]
 pub fn periodic(delta: f64, side: f64) -> f64 {
-    if delta > 0.5 * side {
-        delta - side
-    } else if delta < -0.5 * side {
-        delta + side
-    } else {
-        delta
-    }
+    let half = 0.5 * side;
+    let (minus, plus) = (delta - side, delta + side);
+    let folded = if delta > half { minus } else { delta };
+    if delta < -half { plus } else { folded }
 }
 
 /// Wraps a coordinate that moved less than one side back into `[0, side)`
@@ -537,6 +540,40 @@ fn wrap_offsets(cells: usize) -> Vec<usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_minimum_image_is_the_nearest_copy_bit_for_bit() {
+        // The minimum image of a difference between two coordinates in
+        // [0, side) is the one of delta - side, delta, delta + side that
+        // lies in [-side/2, side/2], the shift taken only beyond half a side.
+        let side = 2.0e-4;
+        let nearest = |delta: f64| {
+            if delta > 0.5 * side {
+                delta - side
+            } else if delta < -0.5 * side {
+                delta + side
+            } else {
+                delta
+            }
+        };
+        let half = 0.5 * side;
+        let mut deltas = vec![
+            0.0,
+            -0.0,
+            half,
+            -half,
+            side * (1.0 - f64::EPSILON),
+            -side * (1.0 - f64::EPSILON),
+        ];
+        deltas.extend([half, -half].map(|h: f64| h.next_up()));
+        deltas.extend([half, -half].map(|h: f64| h.next_down()));
+        deltas.extend((0..1000).map(|k| side * (k as f64 / 500.0 - 1.0) * 0.999_999_7));
+        for delta in deltas {
+            let image = periodic(delta, side);
+            assert_eq!(image.to_bits(), nearest(delta).to_bits(), "delta {delta:e} m");
+            assert!(image.abs() <= half, "delta {delta:e} m gave {image:e} m");
+        }
+    }
 
     #[test]
     fn pairs_across_the_periodic_sides_are_found_and_history_survives_a_rebuild() {
