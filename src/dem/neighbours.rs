@@ -23,12 +23,12 @@ use rayon::prelude::*;
 /// Minimum-image difference along a periodic side of length `side`, for
 /// coordinates wrapped into `[0, side)` (so `|delta| < side`). Selects, not
 /// `round` (a library call on the baseline x86-64 target) and not branches:
-/// the pair pass takes this twice a listed pair, and a pair across a side
-/// is a coin the branch predictor loses. Both shifted values are computed
-/// and one is picked, so the result is the branches' bit for bit (a delta
-/// above half a side, shifted down, cannot also be below minus half).
-/// Benchmark bed N = 3500, 1 thread, against the branches (six pairs of
-/// runs, twenty-ninth session): 1.024; fall 1.018.
+/// the pair pass takes this twice a listed pair, and the selects ran faster
+/// (benchmark bed N = 3500 on a Zen 2 machine, against the branches, ABBA
+/// pairs: 1.024 on 1 thread, 1.032 on 2; fall 1.018 on 1; twenty-ninth
+/// session). Both shifted values are computed and one is picked, so the
+/// result is the branches' bit for bit (a delta above half a side, shifted
+/// down, cannot also be below minus half).
 #[inline]
 pub fn periodic(delta: f64, side: f64) -> f64 {
     let half = 0.5 * side;
