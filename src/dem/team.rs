@@ -23,7 +23,7 @@
 //! worker steps its particles in tiles of its pair pass (see [`Tiles`]).
 
 use std::ops::Range;
-use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, AtomicUsize, Ordering};
 
 use super::lanes;
 use super::neighbours::{AS_PARTNER, Geometry, NeighbourList, Plan, Rows, periodic, wrap};
@@ -844,9 +844,10 @@ struct Shared<'a> {
     /// Each group's kinetic energy, summed over the groups in slot order by
     /// every worker (so the total does not depend on the split).
     group_kinetic: Vec<AtomicU64>,
-    /// Each chunk's last pair pass with a pair that exerts a force on one
-    /// of its particles (see [`Batch::pass`]).
-    chunk_pass: Vec<AtomicU64>,
+    /// Each slot's last pair pass with a pair that exerts a force on its
+    /// particle (see [`Batch::pass`]), as the pass's low 32 bits; padded to
+    /// whole chunks with slots no pair names.
+    pushed_at: Vec<AtomicU32>,
 }
 
 /// Runs one segment on `team.threads` workers (the calling thread is
@@ -879,7 +880,7 @@ pub(super) fn run_segment(
         prebuild,
         tangent_ratio,
         group_kinetic: (0..groups).map(|_| AtomicU64::new(0)).collect(),
-        chunk_pass: (0..chunks).map(|_| AtomicU64::new(0)).collect(),
+        pushed_at: (0..chunks * CHUNK).map(|_| AtomicU32::new(0)).collect(),
     };
     let mut owns = owns.into_iter();
     let Some(first) = owns.next() else {
@@ -1578,12 +1579,28 @@ fn drain_within_reach(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mu
     drain(shared, law, batch, worst);
 }
 
-/// Marks the chunks of slots `i` and `j`, a pair that exerts a force, as
-/// pushed or pulled at `pass` (see [`Batch::pass`]).
+/// Marks slots `i` and `j`, a pair that exerts a force, as pushed or
+/// pulled at `pass` (see [`Batch::pass`]). Only the low 32 bits are kept:
+/// a stale mark that matches after 2^32 passes only makes a particle
+/// gather lines that are all zeros, which changes no sum.
 #[inline(always)]
 fn mark_pushed(shared: &Shared<'_>, i: usize, j: usize, pass: u64) {
-    shared.chunk_pass[i / CHUNK].store(pass, RELAXED);
-    shared.chunk_pass[j / CHUNK].store(pass, RELAXED);
+    shared.pushed_at[i].store(pass as u32, RELAXED);
+    shared.pushed_at[j].store(pass as u32, RELAXED);
+}
+
+/// Which of the `CHUNK` slots from `first` were pushed or pulled at `pass`
+/// (see [`mark_pushed`]), one bit a lane; none past the last chunk.
+#[inline]
+fn pushed_lanes(shared: &Shared<'_>, first: usize, pass: u64) -> u32 {
+    const { assert!(CHUNK <= 32) };
+    let mut mask = 0u32;
+    if let Some(marks) = shared.pushed_at.get(first..first + CHUNK) {
+        for (lane, mark) in marks.iter().enumerate() {
+            mask |= u32::from(mark.load(RELAXED) == pass as u32) << lane;
+        }
+    }
+    mask
 }
 
 /// How many pairs ahead the pair pass asks for a partner's kinematics.
@@ -1612,14 +1629,18 @@ struct Batch {
     len: usize,
     /// The pair passes of the segment so far, this one included: every
     /// worker counts the same. A pair that exerts a force (touching, or
-    /// within van der Waals range) writes it to its two particles' chunks
-    /// in [`Shared::chunk_pass`], and a chunk that does not find it there
-    /// gathers nothing: every line of its particles' pairs is then zeros
-    /// (see [`PairRecords::output`]), whose sum is the +0 it starts from.
-    /// In a falling cloud most particles with listed pairs have none that
-    /// touch (97 % of the gathering chunk-steps of the benchmark fall at
-    /// N = 28000, half at N = 3500), and their gather read a line of
-    /// zeros for each, scattered.
+    /// within van der Waals range) writes it to its two particles' slots
+    /// in [`Shared::pushed_at`], and a particle that does not find it there
+    /// gathers nothing: every line of its pairs is then zeros (see
+    /// [`PairRecords::output`]), whose sum is the +0 it starts from. In a
+    /// falling cloud most particles with listed pairs have none that touch
+    /// (97 % of the gathering chunk-steps of the benchmark fall at
+    /// N = 28000, half at N = 3500), and their gather read a line of zeros
+    /// for each, scattered. Marked by chunk, a chunk with one particle
+    /// pushed gathered all sixteen; marked by particle, the benchmark
+    /// fall's particle pass costs about 6 % less against the pair pass
+    /// (thirty-first session, data/bench/dem-timing.txt), and the bed, whose
+    /// particles are all pushed, the same.
     pass: u64,
     /// Pairs screened and pairs drained since the counts were last taken
     /// into [`PhaseTimes`].
@@ -1954,6 +1975,8 @@ fn particle_pass(
     debug_assert!((chunks.start * CHUNK).is_multiple_of(GROUP));
     let mut start = range.start + chunks.start * CHUNK;
     let mut group_kinetic = 0.0;
+    // The next chunk's first slot and its pushed lanes, read for its prefetch.
+    let mut next_pushed = (usize::MAX, 0u32);
     // A chunk that is not free works in a scratch state, which stays in
     // L1, and copies it into its own only when the pass keeps its state
     // (see `Team::keep_every_pass`): nothing reads it back otherwise. At
@@ -2001,17 +2024,19 @@ fn particle_pass(
             stats.max_speed_sq = stats.max_speed_sq.max(sums.speed_sq[offset][c]);
             stats.moved_sq = stats.moved_sq.max(sums.moved_sq[offset][c]);
         } else {
-            let gathers = |first: usize| {
-                shared
-                    .chunk_pass
-                    .get(first / CHUNK)
-                    .is_some_and(|p| p.load(RELAXED) == pass)
-            };
-            if gathers(start + len) {
-                prefetch_lines_ahead(team, start + len, range.end);
+            // The pair pass is over for every chunk of this part, so the
+            // next chunk's marks are final and can be kept for its turn.
+            let next = pushed_lanes(shared, start + len, pass);
+            if next != 0 {
+                prefetch_lines_ahead(team, start + len, range.end, next);
             }
-            let gather = gathers(start);
-            stats.gathered += if gather { len } else { 0 };
+            let pushed = if next_pushed.0 == start {
+                next_pushed.1
+            } else {
+                pushed_lanes(shared, start, pass)
+            };
+            next_pushed = (start + len, next);
+            stats.gathered += if pushed != 0 { len } else { 0 };
             let work = if free {
                 &mut *state
             } else {
@@ -2022,7 +2047,7 @@ fn particle_pass(
                 }
                 &mut *scratch
             };
-            gather_and_plate(shared, law, plate, own, (start, len, gather), chunk, work);
+            gather_and_plate(shared, law, plate, own, (start, len, pushed), chunk, work);
             let turns = turning(work, len);
             let props = Props::of(team, start, padded);
             lanes.advance(kick_after, drift_ahead, turns, false, chunk, work, &props);
@@ -2069,20 +2094,33 @@ fn particle_pass(
 }
 
 /// Asks the cache for each pair line that the next chunk's gather will
-/// read, from `start` (up to `end`). A gather reads its partners' lines
-/// in no order the hardware prefetcher follows, and once the lines
-/// outgrow L2 (N = 28000 on one thread) its first load of each was 29 %
-/// of the step loop's samples on the benchmark bed. A prefetch is a hint:
-/// it changes no value.
+/// read, from `start` (up to `end`): those of its `pushed` lanes. A gather
+/// reads its partners' lines in no order the hardware prefetcher follows,
+/// and once the lines outgrow L2 (N = 28000 on one thread) its first load
+/// of each was 29 % of the step loop's samples on the benchmark bed. A
+/// prefetch is a hint: it changes no value.
 #[inline]
-fn prefetch_lines_ahead(team: &Team<'_>, start: usize, end: usize) {
+fn prefetch_lines_ahead(team: &Team<'_>, start: usize, end: usize, pushed: u32) {
     let list = team.list;
     let stop = (start + CHUNK).min(end);
     if start >= stop || list.gather_offsets.len() <= stop {
         return;
     }
-    for &entry in &list.gather[list.gather_offsets[start]..list.gather_offsets[stop]] {
-        team.pairs.prefetch_output((entry & !AS_PARTNER) as usize);
+    // A whole chunk pushed (a packing) in one loop: a test a particle cost
+    // the benchmark bed's particle pass about 12 % (thirty-first session).
+    if pushed == u32::MAX >> (32 - CHUNK) {
+        for &entry in &list.gather[list.gather_offsets[start]..list.gather_offsets[stop]] {
+            team.pairs.prefetch_output((entry & !AS_PARTNER) as usize);
+        }
+        return;
+    }
+    for i in start..stop {
+        if pushed >> (i - start) & 1 == 0 {
+            continue;
+        }
+        for &entry in &list.gather[list.gather_offsets[i]..list.gather_offsets[i + 1]] {
+            team.pairs.prefetch_output((entry & !AS_PARTNER) as usize);
+        }
     }
 }
 
@@ -2226,8 +2264,8 @@ fn publish_free(shared: &Shared<'_>, own: &Own<'_>, states: &[ChunkState], sums:
 }
 
 /// The chunk's particles from `start`, one by one: their state, their pair
-/// forces gathered in pair order (unless `gather` is false: no pair exerts
-/// anything on the chunk this step, see [`Batch::pass`]), and the plate
+/// forces gathered in pair order (only for the lanes set in `pushed`: no
+/// pair exerts anything on the others this step, see [`Batch::pass`]), and the plate
 /// (van der Waals and contact). Lanes past `len` keep stale values,
 /// computed on and ignored.
 #[allow(clippy::too_many_arguments)]
@@ -2236,7 +2274,7 @@ fn gather_and_plate(
     law: &lanes::LawConstants,
     plate: &mut PlateBatch,
     own: &mut Own<'_>,
-    (start, len, gather): (usize, usize, bool),
+    (start, len, pushed): (usize, usize, u32),
     c: &mut Chunk,
     s: &mut ChunkState,
 ) {
@@ -2262,7 +2300,7 @@ fn gather_and_plate(
         // skipping them was a mispredicted branch. A pair gathered as
         // partner gives minus its force: adding the force times -1 is
         // subtracting it, bit for bit (IEEE 754 defines a - b as a + (-b)).
-        let entries = if gather {
+        let entries = if pushed >> lane & 1 != 0 {
             list.gather_offsets[i]..list.gather_offsets[i + 1]
         } else {
             0..0
