@@ -2024,8 +2024,9 @@ fn particle_pass(
             stats.max_speed_sq = stats.max_speed_sq.max(sums.speed_sq[offset][c]);
             stats.moved_sq = stats.moved_sq.max(sums.moved_sq[offset][c]);
         } else {
-            // The pair pass is over for every chunk of this part, so the
-            // next chunk's marks are final and can be kept for its turn.
+            // The pair pass is over for every chunk of this part, so a next
+            // chunk within it has its final marks, kept for its turn (past
+            // the part's end they only steer a prefetch, a hint).
             let next = pushed_lanes(shared, start + len, pass);
             if next != 0 {
                 prefetch_lines_ahead(team, start + len, range.end, next);
@@ -2265,8 +2266,8 @@ fn publish_free(shared: &Shared<'_>, own: &Own<'_>, states: &[ChunkState], sums:
 
 /// The chunk's particles from `start`, one by one: their state, their pair
 /// forces gathered in pair order (only for the lanes set in `pushed`: no
-/// pair exerts anything on the others this step, see [`Batch::pass`]), and the plate
-/// (van der Waals and contact). Lanes past `len` keep stale values,
+/// pair exerts anything on the others this step, see [`Batch::pass`]),
+/// and the plate (van der Waals and contact). Lanes past `len` keep stale values,
 /// computed on and ignored.
 #[allow(clippy::too_many_arguments)]
 fn gather_and_plate(
