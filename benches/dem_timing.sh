@@ -3,7 +3,9 @@
 # the fall and the bed at N (default 3500) on 1 and 2 threads and prints each run's [timing]
 # (run.toml) beside its wall time. Needs the inputs benches/dem_vs_liggghts.sh
 # prepares in target/dem-bench, and a release build.
-#   bash benches/dem_timing.sh > data/bench/dem-timing.txt
+#   bash benches/dem_timing.sh
+# data/bench/dem-timing.txt holds the sessions' records of its output and of
+# every lever tried; add to it by hand rather than redirecting over it.
 set -euo pipefail
 HERE=$(cd "$(dirname "$0")/.." && pwd)
 BIN=${BIN:-$HERE/target/release/dustcake}
