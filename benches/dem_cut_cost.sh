@@ -43,7 +43,10 @@ run() { # initial particles threads
 }
 for r in $(seq "$REPEATS"); do
   for threads in 1 2; do
-    echo "whole bed (3500), $threads thread(s): $(run "$BED" 3500 "$threads")"
-    echo "gapped bed ($GAPPED_N), $threads thread(s): $(run "$GAPPED" "$GAPPED_N" "$threads")"
+    # An assignment, so that a failed run stops the script (set -e).
+    whole=$(run "$BED" 3500 "$threads")
+    echo "whole bed (3500), $threads thread(s): $whole"
+    gapped=$(run "$GAPPED" "$GAPPED_N" "$threads")
+    echo "gapped bed ($GAPPED_N), $threads thread(s): $gapped"
   done
 done
