@@ -5,9 +5,11 @@
 # threads, alternating, and prints each run's rate and its pair- and
 # particle-pass worker seconds. The gapped copy leaves out every particle
 # within 1.5 d of z = 0 and z = 10 d, where the two workers' slot ranges meet
-# (slots go by z slab first), so that no pair crosses between them: what the
-# passes cost more on two threads than on one on the whole bed, and not on
-# the gapped one, is the cut's. Needs target/dem-bench/bed_n3500.csv, which
+# (slots go by z slab first and the split balances the workers' cost, so
+# near there), so that no pair crosses between them: what the passes cost
+# more on two threads than on one on the whole bed, and not on the gapped
+# one, is the cut's. The host's noise can hide it: in the thirty-second
+# session three sets disagreed, so compare several repeats. Needs target/dem-bench/bed_n3500.csv, which
 # benches/dem_vs_liggghts.sh 3500 makes. Results: data/bench/dem-timing.txt
 # (thirty-second session).
 set -euo pipefail
@@ -35,8 +37,8 @@ run() { # initial particles threads
   local dir; dir=$(mktemp -d "$OUT/run.XXXX"); rmdir "$dir"
   "$HERE/target/release/dustcake" dem run --preset "$HERE/presets/bench/liggghts-scene.toml" --particles "$2" \
     --box-side 20 --initial "$1" --hamaker 0 --steps "$STEPS" --threads "$3" --quiet --out "$dir" >/dev/null 2>&1 || true
-  [ -f "$dir/run.toml" ] || { echo "the run wrote no run.toml" >&2; exit 1; }
-  grep -q '^status = "steps-done"' "$dir/run.toml" || { echo "the run did not finish its steps" >&2; exit 1; }
+  [ -f "$dir/run.toml" ] || { echo "the run wrote no run.toml" >&2; rm -rf "$dir"; exit 1; }
+  grep -q '^status = "steps-done"' "$dir/run.toml" || { echo "the run did not finish its steps" >&2; rm -rf "$dir"; exit 1; }
   awk -F' = ' '/^particle_steps_per_second/ {r = $2} /^pair_pass_worker_s/ {p = $2} /^particle_pass_worker_s/ {q = $2}
     END {printf "%.4g particle-steps/s, pair pass %.3f worker-s, particle pass %.3f worker-s\n", r, p, q}' "$dir/run.toml"
   rm -rf "$dir"
