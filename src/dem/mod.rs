@@ -463,7 +463,27 @@ pub struct Simulation {
     /// The step from whose drift on the current list serves (0 for the
     /// first list, built before the drift of step 1).
     list_from_step: u64,
+    /// Each worker's speed in its last segment's particle pass, relative to
+    /// the others' (estimated cost a nanosecond), by which the next segment
+    /// splits the particles (see `team::run_segment`); empty until measured.
+    worker_speeds: Vec<f64>,
+    /// Segments ended to split the particles anew, and after how many
+    /// steps without a build (see [`RESPLIT_STEPS`]; tests lower it).
+    resplits: u64,
+    resplit_steps: u64,
 }
+
+/// Steps after which a segment that no list build has ended ends anyway,
+/// so that the workers' split follows their speeds (see
+/// `team::run_segment`): on the benchmark bed a list can serve for
+/// thousands of steps. A segment's start and end cost about 0.2 ms
+/// (`segment_setup_s` over the benchmark fall's 590 segments), against
+/// 256 steps of 0.2-0.4 ms each on that bed.
+const RESPLIT_STEPS: u64 = 256;
+
+/// Segments shorter than this many steps do not measure the workers'
+/// speeds: their clock reads and the first pass weigh too much.
+const SPEED_FROM_STEPS: u64 = 8;
 
 /// How a neighbour list's skin is chosen ([`RunControl::adaptive_skin`]).
 ///
@@ -776,6 +796,9 @@ impl Simulation {
             tiled_groups: 0,
             skin_rule,
             list_from_step: 0,
+            worker_speeds: Vec::new(),
+            resplits: 0,
+            resplit_steps: RESPLIT_STEPS,
         };
         let build = std::time::Instant::now();
         simulation.neighbours.rebuild(
@@ -861,11 +884,17 @@ impl Simulation {
             let records = team::PairRecords::new(&self.neighbours.history);
             let mut slotted = Slotted::gather(order, p);
             let mut owns = Vec::with_capacity(threads);
+            let weights = if self.worker_speeds.len() == threads {
+                self.worker_speeds.clone()
+            } else {
+                vec![1.0; threads]
+            };
+            let ranges = team::particle_ranges(&self.neighbours, n, &weights);
             {
                 let (mut force, mut torque) = (&mut slotted.force[..], &mut slotted.torque[..]);
                 let (mut rolling, mut contacts) = (&mut slotted.rolling[..], &mut slotted.contacts[..]);
                 let mut wall_history = &mut slotted.wall_history[..];
-                for range in team::particle_ranges(&self.neighbours, n, threads) {
+                for range in ranges.iter().cloned() {
                     let len = range.len();
                     let (f, f_rest) = force.split_at_mut(len);
                     let (t, t_rest) = torque.split_at_mut(len);
@@ -903,6 +932,11 @@ impl Simulation {
                 threads,
                 keep_every_pass,
                 tile_from_pairs: self.tile_from_pairs,
+                resplit_at_step: if threads > 1 {
+                    clock.steps.saturating_add(self.resplit_steps)
+                } else {
+                    u64::MAX
+                },
             };
             self.timing.segment_setup_s += setup.elapsed().as_secs_f64();
             let skin = SkinChoice {
@@ -912,7 +946,8 @@ impl Simulation {
                 vdw_cutoff_m: self.constants.vdw_cutoff_m,
             };
             let prebuild = team::Prebuild::new(self.geometry, skin, threads);
-            let (end, after, times) = team::run_segment(
+            let steps_before = clock.steps;
+            let (end, after, times, particle_ns) = team::run_segment(
                 shared,
                 owns,
                 start,
@@ -935,6 +970,9 @@ impl Simulation {
             self.timing.free_particle_steps += times.free_particle_steps;
             self.timing.gathered_particle_steps += times.gathered_particle_steps;
             self.tiled_groups += times.tiled_groups;
+            if after.steps >= steps_before + SPEED_FROM_STEPS && particle_ns.len() == threads && threads > 1 {
+                self.worker_speeds = measured_speeds(&self.neighbours, &ranges, &particle_ns, &self.worker_speeds);
+            }
             if end.failed() && !keep_every_pass {
                 // Nothing of the segment is handed back yet: the particles,
                 // the list's histories and the clock are still its start's.
@@ -983,6 +1021,10 @@ impl Simulation {
                     // A segment ends for a build after the drift of the
                     // step after the last it counted.
                     self.reference_drift = team::ReferenceDrift::of(self.steps + 1, &self.particles.velocity);
+                    start = team::Start::Forces;
+                }
+                team::End::Resplit => {
+                    self.resplits += 1;
                     start = team::Start::Forces;
                 }
                 team::End::Done(status) => return Ok(status),
@@ -1243,6 +1285,37 @@ impl Slotted {
 struct ContactForce {
     normal: f64,
     tangential: [f64; 3],
+}
+
+/// The workers' speeds in a segment's particle pass, each its range's
+/// estimated cost over its time, relative to their mean, and averaged with
+/// the last segment's (`previous`, when there is one for as many workers)
+/// so that one noisy segment moves the split only halfway. A worker with
+/// no particles or no time keeps the previous speeds (or none).
+fn measured_speeds(
+    list: &NeighbourList,
+    ranges: &[std::ops::Range<usize>],
+    particle_ns: &[u64],
+    previous: &[f64],
+) -> Vec<f64> {
+    let speeds: Vec<f64> = ranges
+        .iter()
+        .zip(particle_ns)
+        .map(|(range, &ns)| team::range_cost(list, range.clone()) as f64 / ns as f64)
+        .collect();
+    if speeds.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
+        return previous.to_vec();
+    }
+    let mean = speeds.iter().sum::<f64>() / speeds.len() as f64;
+    let relative = speeds.iter().map(|s| s / mean);
+    if previous.len() == speeds.len() {
+        relative
+            .zip(previous)
+            .map(|(now, before)| 0.5 * (now + before))
+            .collect()
+    } else {
+        relative.collect()
+    }
 }
 
 /// The contact law of one contact, scalar: the reference the batched law

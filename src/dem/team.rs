@@ -312,23 +312,38 @@ fn particle_cost(list: &NeighbourList, i: usize) -> usize {
     24 + rows + 4 * partners
 }
 
-/// The workers' particle ranges: contiguous, each starting on a group
-/// boundary (a multiple of [`GROUP`]), and balanced by the estimated cost.
-/// The kinetic energy is summed per group and then over the groups in
-/// order, so the split changes no bit of a run.
-pub(super) fn particle_ranges(list: &NeighbourList, n: usize, threads: usize) -> Vec<Range<usize>> {
+/// The estimated cost of the particles in `range` (see [`particle_cost`]).
+pub(super) fn range_cost(list: &NeighbourList, range: Range<usize>) -> usize {
+    range.map(|i| particle_cost(list, i)).sum()
+}
+
+/// The workers' particle ranges, one a weight: contiguous, each starting
+/// on a group boundary (a multiple of [`GROUP`]), and each worker's share
+/// of the estimated cost in proportion to its weight (its measured speed,
+/// see [`run_segment`]; equal weights split the cost evenly). The kinetic
+/// energy is summed per group and then over the groups in order, so the
+/// split changes no bit of a run.
+pub(super) fn particle_ranges(list: &NeighbourList, n: usize, weights: &[f64]) -> Vec<Range<usize>> {
+    let threads = weights.len().max(1);
     let groups = n.div_ceil(GROUP);
-    let group_cost = |c: usize| -> usize {
-        (c * GROUP..((c + 1) * GROUP).min(n))
-            .map(|i| particle_cost(list, i))
-            .sum()
-    };
+    let group_cost = |c: usize| -> usize { range_cost(list, c * GROUP..((c + 1) * GROUP).min(n)) };
     let costs: Vec<usize> = (0..groups).map(group_cost).collect();
     let total: usize = costs.iter().sum();
+    // Equal weights (bit for bit) take the integer split, as before there
+    // were weights; so does a weight that is not a positive number.
+    let even = weights.windows(2).all(|w| w[0].to_bits() == w[1].to_bits())
+        || weights.iter().any(|w| !(w.is_finite() && *w > 0.0));
+    let weight_sum: f64 = weights.iter().sum();
+    let mut weight_done = 0.0;
     let mut ranges = Vec::with_capacity(threads);
     let (mut start, mut c, mut done) = (0, 0, 0);
     for k in 1..=threads {
-        let target = total * k / threads;
+        let target = if even {
+            total * k / threads
+        } else {
+            weight_done += weights[k - 1];
+            (total as f64 * (weight_done / weight_sum)) as usize
+        };
         while c < groups && (done < target || k == threads) {
             done += costs[c];
             c += 1;
@@ -604,6 +619,10 @@ pub(super) enum End {
     /// With the largest squared displacement the test saw [m^2] (infinite
     /// for the plate's reach).
     Rebuild { moved_sq: f64 },
+    /// The step [`Team::resplit_at_step`] names is done: go on from the
+    /// forces on the same list, with the particles split anew between the
+    /// workers by their measured speeds.
+    Resplit,
     /// The goal is reached (with the run's status for `Goal::Run`).
     Done(Option<RunStatus>),
     /// Kinetic energy beyond the budget: the caller names the fastest particle.
@@ -703,6 +722,10 @@ pub(super) struct Team<'a> {
     pub keep_every_pass: bool,
     /// See [`TILE_FROM_PAIRS`].
     pub tile_from_pairs: usize,
+    /// A run's segment that reaches this step without a list build ends
+    /// there ([`End::Resplit`]), so that the workers' split follows their
+    /// speeds (see [`run_segment`]); `u64::MAX` for never.
+    pub resplit_at_step: u64,
 }
 
 /// A worker's own particles and their per-particle state.
@@ -852,7 +875,20 @@ struct Shared<'a> {
 
 /// Runs one segment on `team.threads` workers (the calling thread is
 /// worker 0). `owns` are the workers' particle slices, in order, each
-/// starting on a group boundary.
+/// starting on a group boundary. Hands back, beside the sum of the
+/// workers' times, each worker's particle-pass time [ns].
+///
+/// Why each worker's: the pair pass balances itself (a worker that is
+/// done takes the other's blocks), but the particle pass goes by fixed
+/// ranges, and this project's two virtual cores do not run at one speed:
+/// a loop of dependent multiply-adds alone on each core ran 1.3-1.5x
+/// slower on one than on the other for seconds at a time, then level or
+/// the other way (thirty-third session, `data/bench/dem-timing.txt`). On
+/// the benchmark bed one worker's particle pass then took 0.86 s against
+/// the other's 0.57 s, which waited out the difference at every step.
+/// The caller splits the next segment's particles by the speeds measured
+/// (see [`particle_ranges`]), and ends a long segment every
+/// [`Team::resplit_at_step`] steps to do so.
 pub(super) fn run_segment(
     team: Team<'_>,
     owns: Vec<Own<'_>>,
@@ -861,7 +897,7 @@ pub(super) fn run_segment(
     clock: Clock,
     reporter: Option<Reporter<'_>>,
     prebuild: Option<&Prebuild>,
-) -> (End, Clock, PhaseTimes) {
+) -> (End, Clock, PhaseTimes, Vec<u64>) {
     let threads = team.threads.max(1);
     let tangent_ratio = (2.0 - team.material.poisson_ratio) / (2.0 * (1.0 - team.material.poisson_ratio));
     let blocks = PAIR_BLOCKS * threads;
@@ -884,10 +920,11 @@ pub(super) fn run_segment(
     };
     let mut owns = owns.into_iter();
     let Some(first) = owns.next() else {
-        return (End::Done(None), clock, PhaseTimes::default());
+        return (End::Done(None), clock, PhaseTimes::default(), Vec::new());
     };
     if threads == 1 {
-        return worker(&shared, 0, first, start, goal, clock, reporter);
+        let (end, clock, times) = worker(&shared, 0, first, start, goal, clock, reporter);
+        return (end, clock, times, vec![times.particle_ns]);
     }
     std::thread::scope(|scope| {
         let shared = &shared;
@@ -900,18 +937,20 @@ pub(super) fn run_segment(
                 })
             })
             .collect();
-        let mut result = {
+        let (end, clock, mut times) = {
             let _abandon = AbandonOnPanic(&shared.barrier);
             worker(shared, 0, first, start, goal, clock, reporter)
         };
+        let mut particle_ns = vec![times.particle_ns];
         for handle in others {
             // A worker that panicked would have left the others spinning, so
             // reaching here means each finished; its end equals worker 0's.
             let other = handle.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic));
-            debug_assert_eq!(other.0, result.0);
-            result.2.add(&other.2);
+            debug_assert_eq!(other.0, end);
+            times.add(&other.2);
+            particle_ns.push(other.2.particle_ns);
         }
-        result
+        (end, clock, times, particle_ns)
     })
 }
 
@@ -1296,6 +1335,14 @@ fn steps(
                 publish_free(shared, own, states, free_sums, carried);
                 prebuild(shared, me, times, moved, clock.steps);
                 return (End::Rebuild { moved_sq: moved }, clock);
+            }
+            // As a build's exit without the build: every worker reads the
+            // same step count, so all leave at the same step.
+            if clock.steps >= team.resplit_at_step {
+                catch_up_free(shared, own, states, free_sums, free_passes, block_drifts);
+                publish_free(shared, own, states, free_sums, carried);
+                times.particle_ns += lap(&mut mark);
+                return (End::Resplit, clock);
             }
             at = Start::Forces;
         }
@@ -2918,12 +2965,30 @@ mod tests {
         // that passes half of 1000 x 24, the eighth; of three workers', the
         // sixth (384 x 24 >= 8000) and the eleventh (704 x 24 >= 16000).
         let list = NeighbourList::default();
-        assert_eq!(particle_ranges(&list, 1000, 2), vec![0..512, 512..1000]);
-        assert_eq!(particle_ranges(&list, 1000, 3), vec![0..384, 384..704, 704..1000]);
+        assert_eq!(particle_ranges(&list, 1000, &[1.0; 2]), vec![0..512, 512..1000]);
+        assert_eq!(
+            particle_ranges(&list, 1000, &[1.0; 3]),
+            vec![0..384, 384..704, 704..1000]
+        );
         // Two groups (1536 and 144) for three workers: the first group
         // passes the first third and the second too, so the middle worker
         // gets nothing and the last the rest.
-        assert_eq!(particle_ranges(&list, 70, 3), vec![0..64, 64..64, 64..70]);
+        assert_eq!(particle_ranges(&list, 70, &[1.0; 3]), vec![0..64, 64..64, 64..70]);
+    }
+
+    /// A worker measured twice as fast as the other gets two thirds of the
+    /// estimated cost, still on group boundaries; a weight that is not a
+    /// positive number (no measurement) falls back to the even split.
+    #[test]
+    fn the_split_follows_the_workers_speeds() {
+        // 1000 slots at 24 each: two thirds of 24000 is 16000, passed by the
+        // eleventh group (704 x 24 = 16896; 640 x 24 = 15360 is short).
+        let list = NeighbourList::default();
+        assert_eq!(particle_ranges(&list, 1000, &[2.0, 1.0]), vec![0..704, 704..1000]);
+        // A third is 8000, passed by the sixth group (384 x 24 = 9216).
+        assert_eq!(particle_ranges(&list, 1000, &[1.0, 2.0]), vec![0..384, 384..1000]);
+        assert_eq!(particle_ranges(&list, 1000, &[f64::NAN, 1.0]), vec![0..512, 512..1000]);
+        assert_eq!(particle_ranges(&list, 1000, &[0.0, 1.0]), vec![0..512, 512..1000]);
     }
 
     #[test]

@@ -1063,6 +1063,80 @@ fn a_cloud_that_meets_nothing_steps_on_the_free_path() {
     assert_eq!(work.free_particle_steps, n * (steps - segments));
 }
 
+/// The workers' split changes no bit: a run whose particles are split by
+/// uneven speeds (a first split of 3:1, or 1:2:5 on three workers, then by
+/// what each segment measures), and whose segments end every 40 steps
+/// without a build to split again, ends with the state, the histories and
+/// the kinetic energies of the same run on one worker. A block in contact
+/// has every pair pushing, so a step in the wrong worker's hands, or a
+/// segment's end that lost a carried state, would change bits.
+#[test]
+fn a_split_by_the_workers_speeds_gives_the_bits_of_one_worker() {
+    for hamaker_j in [0.0, 6.5e-20] {
+        let run = |threads: usize, speeds: Vec<f64>| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| {
+                let mut sim = a_block_in_contact(hamaker_j);
+                assert_eq!(sim.workers(), threads);
+                sim.worker_speeds = speeds;
+                sim.resplit_steps = 40;
+                let mut history = Vec::new();
+                let status = sim
+                    .run(Some(1000), 50, &AtomicBool::new(false), &mut |_| {}, &mut history)
+                    .unwrap();
+                assert_eq!(status, RunStatus::StepsDone);
+                let p = &sim.particles;
+                let state = bits(
+                    &[
+                        p.position.clone(),
+                        p.velocity.clone(),
+                        p.omega.clone(),
+                        sim.neighbours.history.clone(),
+                    ]
+                    .concat(),
+                );
+                let energies: Vec<u64> = history.iter().map(|h| h.kinetic_energy_j.to_bits()).collect();
+                (state, energies, sim.resplits)
+            })
+        };
+        let (one, one_energies, one_resplits) = run(1, Vec::new());
+        assert_eq!(one_resplits, 0, "one worker has nothing to split");
+        for (threads, speeds) in [(2, vec![3.0, 1.0]), (3, vec![1.0, 2.0, 5.0])] {
+            let (state, energies, resplits) = run(threads, speeds);
+            assert!(resplits >= 10, "{resplits} resplits in 1000 steps on {threads} workers");
+            assert!(state == one, "state differs on {threads} workers, Ha {hamaker_j} J");
+            assert_eq!(energies, one_energies, "{threads} workers, Ha {hamaker_j} J");
+        }
+    }
+    // A falling cloud: its free chunks step eight steps at a visit on their
+    // own state, which a segment's end must catch up and hand back; a
+    // resplit every 7 steps lands inside their blocks.
+    let cloud = |threads: usize| {
+        on_small_scene(threads, |sim| {
+            sim.worker_speeds = vec![1.0, 3.0, 2.0][..sim.workers()].to_vec();
+            sim.resplit_steps = 7;
+            let mut history = Vec::new();
+            let status = sim
+                .run(Some(2000), 50, &AtomicBool::new(false), &mut |_| {}, &mut history)
+                .unwrap();
+            assert_eq!(status, RunStatus::StepsDone);
+            let free = sim.neighbours.free.iter().filter(|&&f| f).count();
+            assert!(free > 400, "{free} of 800 particles free at the end");
+            let p = &sim.particles;
+            let state = bits(&[p.position.clone(), p.velocity.clone(), p.omega.clone()].concat());
+            let energies: Vec<u64> = history.iter().map(|h| h.kinetic_energy_j.to_bits()).collect();
+            (state, energies, sim.resplits)
+        })
+    };
+    let (one, one_energies, _) = cloud(1);
+    for threads in [2, 3] {
+        let (state, energies, resplits) = cloud(threads);
+        assert!(resplits >= 20, "{resplits} resplits of the cloud on {threads} workers");
+        assert!(state == one, "the cloud's state differs on {threads} workers");
+        assert_eq!(energies, one_energies, "the cloud's energies on {threads} workers");
+    }
+}
+
 #[test]
 fn a_cancelled_run_leaves_the_state_of_its_last_full_step() {
     // The run has already drifted step 3001 when it sees the flag at its
