@@ -884,7 +884,14 @@ impl Simulation {
             let records = team::PairRecords::new(&self.neighbours.history);
             let mut slotted = Slotted::gather(order, p);
             let mut owns = Vec::with_capacity(threads);
-            let weights = if self.worker_speeds.len() == threads {
+            // A team whose workers step in tiles (see `team::Tiles`) keeps the
+            // even split: there most of a worker's particles step inside its
+            // pair pass, which balances itself, and on the benchmark bed at
+            // N = 28000 the split by speed gave 0.976 (18 ABBA pairs of 1500
+            // steps, 6 above 1; thirty-third session).
+            let listed_pairs = self.neighbours.offsets.last().copied().unwrap_or(0);
+            let split_by_speed = threads > 1 && listed_pairs / threads < self.tile_from_pairs;
+            let weights = if split_by_speed && self.worker_speeds.len() == threads {
                 self.worker_speeds.clone()
             } else {
                 vec![1.0; threads]
@@ -932,7 +939,7 @@ impl Simulation {
                 threads,
                 keep_every_pass,
                 tile_from_pairs: self.tile_from_pairs,
-                resplit_at_step: if threads > 1 {
+                resplit_at_step: if split_by_speed {
                     clock.steps.saturating_add(self.resplit_steps)
                 } else {
                     u64::MAX
@@ -970,7 +977,7 @@ impl Simulation {
             self.timing.free_particle_steps += times.free_particle_steps;
             self.timing.gathered_particle_steps += times.gathered_particle_steps;
             self.tiled_groups += times.tiled_groups;
-            if after.steps >= steps_before + SPEED_FROM_STEPS && particle_ns.len() == threads && threads > 1 {
+            if split_by_speed && after.steps >= steps_before + SPEED_FROM_STEPS && particle_ns.len() == threads {
                 self.worker_speeds = measured_speeds(&self.neighbours, &ranges, &particle_ns, &self.worker_speeds);
             }
             if end.failed() && !keep_every_pass {
