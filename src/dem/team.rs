@@ -1,5 +1,6 @@
 //! The step loop on a team of worker threads that live for a whole segment
-//! of steps (until the neighbour list must be rebuilt or the run stops) and
+//! of steps (until the neighbour list must be rebuilt, the workers' split
+//! is redone, see [`run_segment`], or the run stops) and
 //! meet at spin barriers between the phases of a step.
 //!
 //! Why not one rayon region per phase: on this project's 2-core virtual
