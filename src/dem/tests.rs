@@ -795,6 +795,21 @@ fn bits(positions: &[[f64; 3]]) -> Vec<[u64; 3]> {
     positions.iter().map(|p| p.map(f64::to_bits)).collect()
 }
 
+/// The bits of every particle's position, velocity and spin and of every
+/// listed pair's tangential history.
+fn state_and_histories(sim: &Simulation) -> Vec<[u64; 3]> {
+    let p = &sim.particles;
+    bits(
+        &[
+            p.position.clone(),
+            p.velocity.clone(),
+            p.omega.clone(),
+            sim.neighbours.history.clone(),
+        ]
+        .concat(),
+    )
+}
+
 #[test]
 fn same_scene_seed_and_threads_give_bit_identical_runs() {
     for threads in [1, 2] {
@@ -881,16 +896,7 @@ fn a_pass_in_tiles_gives_the_bits_of_one_pass() {
                     .filter(|h| h.iter().any(|&c| c != 0.0))
                     .count();
                 assert!(touching > 600, "{touching} pairs in contact at the end");
-                let p = &sim.particles;
-                let state = bits(
-                    &[
-                        p.position.clone(),
-                        p.velocity.clone(),
-                        p.omega.clone(),
-                        sim.neighbours.history.clone(),
-                    ]
-                    .concat(),
-                );
+                let state = state_and_histories(&sim);
                 let energies: Vec<u64> = history.iter().map(|h| h.kinetic_energy_j.to_bits()).collect();
                 (state, energies, sim.tiled_groups)
             })
@@ -1085,16 +1091,7 @@ fn a_split_by_the_workers_speeds_gives_the_bits_of_one_worker() {
                     .run(Some(1000), 50, &AtomicBool::new(false), &mut |_| {}, &mut history)
                     .unwrap();
                 assert_eq!(status, RunStatus::StepsDone);
-                let p = &sim.particles;
-                let state = bits(
-                    &[
-                        p.position.clone(),
-                        p.velocity.clone(),
-                        p.omega.clone(),
-                        sim.neighbours.history.clone(),
-                    ]
-                    .concat(),
-                );
+                let state = state_and_histories(&sim);
                 let energies: Vec<u64> = history.iter().map(|h| h.kinetic_energy_j.to_bits()).collect();
                 (state, energies, sim.resplits)
             })
