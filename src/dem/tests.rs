@@ -795,6 +795,17 @@ fn bits(positions: &[[f64; 3]]) -> Vec<[u64; 3]> {
     positions.iter().map(|p| p.map(f64::to_bits)).collect()
 }
 
+/// Runs `steps` steps, reporting every 50, to their end, and gives the
+/// bits of the kinetic energy of each report.
+fn run_energies(sim: &mut Simulation, steps: u64) -> Vec<u64> {
+    let mut history = Vec::new();
+    let status = sim
+        .run(Some(steps), 50, &AtomicBool::new(false), &mut |_| {}, &mut history)
+        .unwrap();
+    assert_eq!(status, RunStatus::StepsDone);
+    history.iter().map(|h| h.kinetic_energy_j.to_bits()).collect()
+}
+
 /// The bits of every particle's position, velocity and spin and of every
 /// listed pair's tangential history.
 fn state_and_histories(sim: &Simulation) -> Vec<[u64; 3]> {
@@ -884,11 +895,7 @@ fn a_pass_in_tiles_gives_the_bits_of_one_pass() {
             pool.install(|| {
                 let mut sim = a_block_in_contact(hamaker_j);
                 sim.tile_from_pairs = tile_from_pairs;
-                let mut history = Vec::new();
-                let status = sim
-                    .run(Some(1000), 50, &AtomicBool::new(false), &mut |_| {}, &mut history)
-                    .unwrap();
-                assert_eq!(status, RunStatus::StepsDone);
+                let energies = run_energies(&mut sim, 1000);
                 let touching = sim
                     .neighbours
                     .history
@@ -897,7 +904,6 @@ fn a_pass_in_tiles_gives_the_bits_of_one_pass() {
                     .count();
                 assert!(touching > 600, "{touching} pairs in contact at the end");
                 let state = state_and_histories(&sim);
-                let energies: Vec<u64> = history.iter().map(|h| h.kinetic_energy_j.to_bits()).collect();
                 (state, energies, sim.tiled_groups)
             })
         };
@@ -1086,13 +1092,8 @@ fn a_split_by_the_workers_speeds_gives_the_bits_of_one_worker() {
                 assert_eq!(sim.workers(), threads);
                 sim.worker_speeds = speeds;
                 sim.resplit_steps = 40;
-                let mut history = Vec::new();
-                let status = sim
-                    .run(Some(1000), 50, &AtomicBool::new(false), &mut |_| {}, &mut history)
-                    .unwrap();
-                assert_eq!(status, RunStatus::StepsDone);
+                let energies = run_energies(&mut sim, 1000);
                 let state = state_and_histories(&sim);
-                let energies: Vec<u64> = history.iter().map(|h| h.kinetic_energy_j.to_bits()).collect();
                 (state, energies, sim.resplits)
             })
         };
@@ -1112,16 +1113,11 @@ fn a_split_by_the_workers_speeds_gives_the_bits_of_one_worker() {
         on_small_scene(threads, |sim| {
             sim.worker_speeds = vec![1.0, 3.0, 2.0][..sim.workers()].to_vec();
             sim.resplit_steps = 7;
-            let mut history = Vec::new();
-            let status = sim
-                .run(Some(2000), 50, &AtomicBool::new(false), &mut |_| {}, &mut history)
-                .unwrap();
-            assert_eq!(status, RunStatus::StepsDone);
+            let energies = run_energies(sim, 2000);
             let free = sim.neighbours.free.iter().filter(|&&f| f).count();
             assert!(free > 400, "{free} of 800 particles free at the end");
             let p = &sim.particles;
             let state = bits(&[p.position.clone(), p.velocity.clone(), p.omega.clone()].concat());
-            let energies: Vec<u64> = history.iter().map(|h| h.kinetic_energy_j.to_bits()).collect();
             (state, energies, sim.resplits)
         })
     };
