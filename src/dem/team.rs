@@ -291,12 +291,15 @@ impl PairRecords {
 /// barrier for 17 % of the benchmark fall at N = 3500 (0.65 s of 4 s; the
 /// first worker has the plate and the bed, whose spins and contacts cost
 /// more than the still cloud's particles) and 8 % of the bed. A split that
-/// followed measured pass times (tried and taken out again) cut those waits
-/// to 0.1 and 0.03 s, and gave the fall +7 % (interleaved medians 4.46e7 ->
-/// 4.75e7), but the bed -2 to -3 % (the first worker then owned fewer pair
-/// rows and its pair pass grew by as much as its particle pass shrank) and
-/// the slowest calibration point (cohesive 1 um) 175-197 s against 166-175
-/// s, on a machine whose noise it chased. The ranges start on group
+/// followed measured pass times in 64 bins of slot order (fifteenth
+/// session, taken out again) cut those waits to 0.1 and 0.03 s, and gave
+/// the fall +7 % (interleaved medians 4.46e7 -> 4.75e7), but the bed -2 to
+/// -3 % (the first worker then owned fewer pair rows and its pair pass grew
+/// by as much as its particle pass shrank) and the slowest calibration
+/// point (cohesive 1 um) 175-197 s against 166-175 s, on a machine whose
+/// noise it chased. The estimate is now scaled by each worker's measured
+/// speed, one number a worker (see [`run_segment`]), against cores that
+/// run at different speeds for seconds at a time. The ranges start on group
 /// boundaries all the same (see [`GROUP`]), so a better split can come
 /// without changing a bit.
 fn particle_cost(list: &NeighbourList, i: usize) -> usize {
