@@ -2053,7 +2053,10 @@ fn particle_pass(
             stats.free += len;
             let offset = passes % FREE_BLOCK;
             if offset == 0 {
-                state.block_start = state.carried;
+                if state.free_turns.is_none() {
+                    state.free_turns = Some(free_turning(state, len));
+                }
+                keep_block_start(state);
                 advance_free(
                     team,
                     drifts_ahead,
@@ -2102,7 +2105,7 @@ fn particle_pass(
             gather_and_plate(shared, law, plate, own, (start, len, pushed), chunk, work);
             let turns = turning(work, len);
             let props = Props::of(team, start, padded);
-            lanes.advance(kick_after, drift_ahead, turns, false, chunk, work, &props);
+            lanes.advance(kick_after, drift_ahead, turns, (false, true), chunk, work, &props);
             let kin = team.kinematics;
             if free {
                 work.carried = chunk.next;
@@ -2196,7 +2199,7 @@ fn advance_free(
     for step in 0..steps {
         free_chunk(team, len, chunk, state);
         let lanes = Lanes::of(team, first_drifts + step as u64);
-        lanes.advance(true, true, turns, true, chunk, state, &props);
+        lanes.advance(true, true, turns, (true, step + 1 == steps), chunk, state, &props);
         // Over the chunk's own lanes, as the pass's running maxima (the
         // maximum of speeds, NaN aside, does not depend on the order).
         sums.kinetic[step][c] = chunk.kinetic;
@@ -2236,7 +2239,7 @@ fn catch_up_free(
     for (c, (state, start)) in states.iter_mut().zip(range.clone().step_by(CHUNK)).enumerate() {
         if sums.free[c] {
             let len = (range.end - start).min(CHUNK);
-            state.carried = state.block_start;
+            restore_block_start(state);
             advance_free(
                 team,
                 block_drifts,
@@ -2248,6 +2251,30 @@ fn catch_up_free(
                 offset + 1,
             );
         }
+    }
+}
+
+/// Keeps a free chunk's carried state at its block's first step, for
+/// [`catch_up_free`]. A still chunk's carried spins are +0 and stay so all
+/// segment (see [`free_turning`]), so they are neither kept nor restored.
+#[inline]
+fn keep_block_start(state: &mut ChunkState) {
+    if state.free_turns == Some(false) {
+        state.block_start[0] = state.carried[0];
+        state.block_start[1] = state.carried[1];
+    } else {
+        state.block_start = state.carried;
+    }
+}
+
+/// Puts back what [`keep_block_start`] kept.
+#[inline]
+fn restore_block_start(state: &mut ChunkState) {
+    if state.free_turns == Some(false) {
+        state.carried[0] = state.block_start[0];
+        state.carried[1] = state.block_start[1];
+    } else {
+        state.carried = state.block_start;
     }
 }
 
@@ -2644,26 +2671,27 @@ impl Lanes {
         kick_after: bool,
         drift_ahead: bool,
         turning: bool,
-        free: bool,
+        (free, full_step): (bool, bool),
         c: &mut Chunk,
         s: &mut ChunkState,
         p: &Props<'_>,
     ) {
         macro_rules! with_flags {
-            ($kick:literal, $ahead:literal, $free:literal) => {
+            ($kick:literal, $ahead:literal, $free:literal, $full:literal) => {
                 match (turning, self.image_force) {
-                    (true, true) => self.lanes::<$kick, $ahead, true, true, $free>(c, s, p),
-                    (true, false) => self.lanes::<$kick, $ahead, true, false, $free>(c, s, p),
-                    (false, true) => self.lanes::<$kick, $ahead, false, true, $free>(c, s, p),
-                    (false, false) => self.lanes::<$kick, $ahead, false, false, $free>(c, s, p),
+                    (true, true) => self.lanes::<$kick, $ahead, true, true, $free, $full>(c, s, p),
+                    (true, false) => self.lanes::<$kick, $ahead, true, false, $free, $full>(c, s, p),
+                    (false, true) => self.lanes::<$kick, $ahead, false, true, $free, $full>(c, s, p),
+                    (false, false) => self.lanes::<$kick, $ahead, false, false, $free, $full>(c, s, p),
                 }
             };
         }
-        match (kick_after, drift_ahead, free) {
-            (true, true, true) => with_flags!(true, true, true),
-            (true, true, false) => with_flags!(true, true, false),
-            (true, false, _) => with_flags!(true, false, false),
-            (false, _, _) => with_flags!(false, false, false),
+        match (kick_after, drift_ahead, free, full_step) {
+            (true, true, true, true) => with_flags!(true, true, true, true),
+            (true, true, true, false) => with_flags!(true, true, true, false),
+            (true, true, false, _) => with_flags!(true, true, false, true),
+            (true, false, _, _) => with_flags!(true, false, false, true),
+            (false, _, _, _) => with_flags!(false, false, false, true),
         }
     }
 
@@ -2674,9 +2702,19 @@ impl Lanes {
     /// [`turning`]) the spins are carried as they are. With `FREE` (a free
     /// chunk in a run, see [`free_chunk`]) the state comes from the chunk's
     /// carried one and the next state goes back there, and the sums of
-    /// pairs and plate are the zeros they would be.
+    /// pairs and plate are the zeros they would be; its full-step state
+    /// (position, velocity, spin and field force, which only the segment's
+    /// end reads) is written only with `FULL`, and a chunk that does not
+    /// turn leaves its carried spins, all +0, as they are.
     #[inline(always)]
-    fn lanes<const KICK: bool, const AHEAD: bool, const TURNING: bool, const IMAGE: bool, const FREE: bool>(
+    fn lanes<
+        const KICK: bool,
+        const AHEAD: bool,
+        const TURNING: bool,
+        const IMAGE: bool,
+        const FREE: bool,
+        const FULL: bool,
+    >(
         &self,
         c: &mut Chunk,
         s: &mut ChunkState,
@@ -2697,7 +2735,9 @@ impl Lanes {
             // `free_chunk`).
             let (position, mut v, mut w) = if FREE {
                 let [x, v, w] = &s.carried;
-                (lane_of(x, lane), lane_of(v, lane), lane_of(w, lane))
+                // A still chunk's carried spins are +0 (see `free_turning`).
+                let w = if TURNING { lane_of(w, lane) } else { [0.0; 3] };
+                (lane_of(x, lane), lane_of(v, lane), w)
             } else {
                 (
                     lane_of(&s.position, lane),
@@ -2718,7 +2758,9 @@ impl Lanes {
                 force_y -= forces::image_force(charge, height.max(0.5 * radius[lane]));
             }
             // (A free chunk's other two sums are the +0 of its first pass.)
-            s.force[1][lane] = force_y;
+            if FULL {
+                s.force[1][lane] = force_y;
+            }
             let f = [sum_x, force_y, sum_z];
             let (t, rolling) = if FREE {
                 ([0.0; 3], 0.0)
@@ -2747,12 +2789,14 @@ impl Lanes {
             c.speed_sq[lane] = speed_sq;
             c.kinetic[lane] = kinetic;
             c.finite[lane] = kinetic.is_finite() && height.is_finite();
-            for d in 0..3 {
-                if FREE {
-                    s.position[d][lane] = position[d];
+            if FULL {
+                for d in 0..3 {
+                    if FREE {
+                        s.position[d][lane] = position[d];
+                    }
+                    s.velocity[d][lane] = v[d];
+                    s.omega[d][lane] = w[d];
                 }
-                s.velocity[d][lane] = v[d];
-                s.omega[d][lane] = w[d];
             }
             if AHEAD {
                 kick_lane(&mut v, &mut w);
@@ -2769,7 +2813,9 @@ impl Lanes {
                 for d in 0..3 {
                     next[0][d][lane] = x[d];
                     next[1][d][lane] = v[d];
-                    next[2][d][lane] = w[d];
+                    if TURNING || !FREE {
+                        next[2][d][lane] = w[d];
+                    }
                 }
             }
         }
