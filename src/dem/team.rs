@@ -2036,8 +2036,19 @@ fn particle_pass(
     // benchmark bed at N = 28000, 2 threads, copying every pass's scratch
     // into the state cost 22 % against copying none (same build, 6 pairs
     // of runs), and this gave 1.056 over writing in place (16 pairs).
-    for (c, state) in states[chunks.clone()].iter_mut().enumerate() {
-        let c = c + chunks.start;
+    let first_chunk = chunks.start;
+    let states = &mut states[chunks];
+    for k in 0..states.len() {
+        let c = k + first_chunk;
+        // A free chunk's block reads the next chunk's carried state soon,
+        // and no prefetcher follows states 4.4 KB apart across pages.
+        if let (Some(passes), Some(next)) = (carried, states.get(k + 1))
+            && passes.is_multiple_of(FREE_BLOCK)
+            && sums.free.get(c + 1) == Some(&true)
+        {
+            prefetch_block_state(next);
+        }
+        let state = &mut states[k];
         let scratch = &mut scratches[c % SCRATCHES];
         let len = (range.end - start).min(CHUNK);
         // A free chunk in a run keeps its next state to itself.
@@ -2250,6 +2261,23 @@ fn catch_up_free(
                 &mut padded,
                 offset + 1,
             );
+        }
+    }
+}
+
+/// Asks the cache for the lines of a free chunk's state that its block
+/// reads and writes first: its carried positions and velocities and
+/// where they are kept (see [`keep_block_start`]). A hint: no value
+/// changes.
+#[inline]
+fn prefetch_block_state(state: &ChunkState) {
+    const LINE: usize = 64 / std::mem::size_of::<f64>();
+    for field in 0..2 {
+        for d in 0..3 {
+            for lane in (0..CHUNK).step_by(LINE) {
+                prefetch(&state.carried[field][d][lane]);
+                prefetch(&state.block_start[field][d][lane]);
+            }
         }
     }
 }
