@@ -2116,7 +2116,10 @@ fn particle_pass(
             gather_and_plate(shared, law, plate, own, (start, len, pushed), chunk, work);
             let turns = turning(work, len);
             let props = Props::of(team, start, padded);
-            lanes.advance(kick_after, drift_ahead, turns, (false, true), chunk, work, &props);
+            // A chunk that works in a scratch state and does not keep it
+            // needs of its full-step state only what the drift ahead reads.
+            let full_step = free || keep || !(kick_after && drift_ahead);
+            lanes.advance(kick_after, drift_ahead, turns, (false, full_step), chunk, work, &props);
             let kin = team.kinematics;
             if free {
                 work.carried = chunk.next;
@@ -2717,7 +2720,8 @@ impl Lanes {
         match (kick_after, drift_ahead, free, full_step) {
             (true, true, true, true) => with_flags!(true, true, true, true),
             (true, true, true, false) => with_flags!(true, true, true, false),
-            (true, true, false, _) => with_flags!(true, true, false, true),
+            (true, true, false, true) => with_flags!(true, true, false, true),
+            (true, true, false, false) => with_flags!(true, true, false, false),
             (true, false, _, _) => with_flags!(true, false, false, true),
             (false, _, _, _) => with_flags!(false, false, false, true),
         }
@@ -2730,10 +2734,11 @@ impl Lanes {
     /// [`turning`]) the spins are carried as they are. With `FREE` (a free
     /// chunk in a run, see [`free_chunk`]) the state comes from the chunk's
     /// carried one and the next state goes back there, and the sums of
-    /// pairs and plate are the zeros they would be; its full-step state
-    /// (position, velocity, spin and field force, which only the segment's
-    /// end reads) is written only with `FULL`, and a chunk that does not
-    /// turn leaves its carried spins, all +0, as they are.
+    /// pairs and plate are the zeros they would be, and a chunk that does
+    /// not turn leaves its carried spins, all +0, as they are. The
+    /// full-step state (velocity and spin, a free chunk's position, and the
+    /// force with the field's), which only a kept state and the segment's
+    /// end read, is written only with `FULL`.
     #[inline(always)]
     fn lanes<
         const KICK: bool,
