@@ -1900,7 +1900,7 @@ struct ChunkState {
     /// turning path gives a spin of zero the same bits as the still one).
     free_turns: Option<bool>,
     /// A free chunk's carried state at the first step of its block (see
-    /// [`FreeSums`]).
+    /// [`FreeSums`]); a still chunk keeps no spins here (see [`copy_carried`]).
     block_start: [[[f64; CHUNK]; 3]; 3],
 }
 
@@ -2064,10 +2064,11 @@ fn particle_pass(
             stats.free += len;
             let offset = passes % FREE_BLOCK;
             if offset == 0 {
-                if state.free_turns.is_none() {
-                    state.free_turns = Some(free_turning(state, len));
-                }
-                keep_block_start(state);
+                let still = !free_turns(state, len);
+                let ChunkState {
+                    carried, block_start, ..
+                } = state;
+                copy_carried(block_start, carried, still);
                 advance_free(
                     team,
                     drifts_ahead,
@@ -2207,8 +2208,7 @@ fn advance_free(
     padded: &mut PaddedProps,
     steps: usize,
 ) {
-    let turns = state.free_turns.unwrap_or_else(|| free_turning(state, len));
-    state.free_turns = Some(turns);
+    let turns = free_turns(state, len);
     let props = Props::of(team, start, padded);
     for step in 0..steps {
         free_chunk(team, len, chunk, state);
@@ -2253,7 +2253,11 @@ fn catch_up_free(
     for (c, (state, start)) in states.iter_mut().zip(range.clone().step_by(CHUNK)).enumerate() {
         if sums.free[c] {
             let len = (range.end - start).min(CHUNK);
-            restore_block_start(state);
+            let still = !free_turns(state, len);
+            let ChunkState {
+                carried, block_start, ..
+            } = state;
+            copy_carried(carried, block_start, still);
             advance_free(
                 team,
                 block_drifts,
@@ -2270,7 +2274,7 @@ fn catch_up_free(
 
 /// Asks the cache for the lines of a free chunk's state that its block
 /// reads and writes first: its carried positions and velocities and
-/// where they are kept (see [`keep_block_start`]). A hint: no value
+/// where they are kept (see [`copy_carried`]). A hint: no value
 /// changes.
 #[inline]
 fn prefetch_block_state(state: &ChunkState) {
@@ -2285,28 +2289,23 @@ fn prefetch_block_state(state: &ChunkState) {
     }
 }
 
-/// Keeps a free chunk's carried state at its block's first step, for
-/// [`catch_up_free`]. A still chunk's carried spins are +0 and stay so all
-/// segment (see [`free_turning`]), so they are neither kept nor restored.
+/// Copies a free chunk's carried state: into its copy at its block's first
+/// step, and back from there in [`catch_up_free`]. A `still` chunk's
+/// carried spins are +0 and stay so all segment (see [`free_turning`]), so
+/// they are neither kept nor put back.
 #[inline]
-fn keep_block_start(state: &mut ChunkState) {
-    if state.free_turns == Some(false) {
-        state.block_start[0] = state.carried[0];
-        state.block_start[1] = state.carried[1];
-    } else {
-        state.block_start = state.carried;
-    }
+fn copy_carried(to: &mut [[[f64; CHUNK]; 3]; 3], from: &[[[f64; CHUNK]; 3]; 3], still: bool) {
+    let fields = if still { 2 } else { 3 };
+    to[..fields].copy_from_slice(&from[..fields]);
 }
 
-/// Puts back what [`keep_block_start`] kept.
+/// Whether a free chunk may turn this segment, asked once (see
+/// [`ChunkState::free_turns`]).
 #[inline]
-fn restore_block_start(state: &mut ChunkState) {
-    if state.free_turns == Some(false) {
-        state.carried[0] = state.block_start[0];
-        state.carried[1] = state.block_start[1];
-    } else {
-        state.carried = state.block_start;
-    }
+fn free_turns(state: &mut ChunkState, len: usize) -> bool {
+    let turns = state.free_turns.unwrap_or_else(|| free_turning(state, len));
+    state.free_turns = Some(turns);
+    turns
 }
 
 /// Whether the `len` slots from `start` all hold free particles (see
