@@ -915,6 +915,7 @@ impl Simulation {
                         rolling: r,
                         contacts: c,
                         wall_history: w,
+                        kinematics: Vec::new(),
                     });
                     (force, torque, rolling, contacts, wall_history) = (f_rest, t_rest, r_rest, c_rest, w_rest);
                 }
@@ -1294,7 +1295,7 @@ struct ContactForce {
     tangential: [f64; 3],
 }
 
-/// The workers' speeds in a segment's particle pass, each its range's
+/// The workers' speeds in a segment's two passes, each its range's
 /// estimated cost over its time, relative to their mean, and averaged with
 /// the last segment's (`previous`, when there is one for as many workers)
 /// so that one noisy segment moves the split only halfway. A worker with

@@ -10,12 +10,14 @@
 //! thread then bought 10-20 % instead of nearly 2x. A spin barrier costs
 //! about a microsecond.
 //!
-//! Data that one worker writes and others read in a later phase (positions,
-//! velocities and spins; each pair's history and output) lives in atomics
-//! with relaxed loads and stores, which are plain moves on x86-64; the
+//! Data that one worker writes and others read in a later phase (each
+//! pair's history and output, and the positions, velocities and spins of
+//! the particles that another worker's pairs name) lives in atomics with
+//! relaxed loads and stores, which are plain moves on x86-64; the
 //! barrier's acquire/release orders them. Data a worker alone touches (its
 //! particles' forces, torques, rolling sums, contact counts and plate
-//! histories) is handed to it as `&mut` slices. No `unsafe`.
+//! histories, and its own copy of the kinematics, see [`Own::kinematics`])
+//! it owns or is handed as `&mut` slices. No `unsafe`.
 //!
 //! Every sum is taken in a fixed order that does not depend on which worker
 //! did what: each pair is computed alone, and each particle gathers its
@@ -33,11 +35,14 @@ use super::{
     dot, forces, kick, kick_linear, local_field, scale, sub,
 };
 
-/// Words per particle in the shared kinematics: position, velocity, spin.
+/// Words per particle in the kinematics: position, velocity, spin.
 const KINEMATIC_WORDS: usize = 9;
 const RELAXED: Ordering = Ordering::Relaxed;
 
-/// Position, velocity and spin of every particle, shared by the workers.
+/// Position, velocity and spin of every particle, shared by the workers:
+/// how a segment's state comes in and goes back, and how a worker's
+/// particles that another worker's pairs name reach that worker (see
+/// [`Own::kinematics`]).
 pub(super) struct Kinematics {
     words: Vec<[AtomicU64; KINEMATIC_WORDS]>,
 }
@@ -68,35 +73,24 @@ impl Kinematics {
         ]
     }
 
+    /// Slot `i`'s words, as plain values.
     #[inline]
-    fn set(&self, i: usize, field: usize, value: [f64; 3]) {
+    fn words_of(&self, i: usize) -> [f64; KINEMATIC_WORDS] {
         let words = &self.words[i];
-        let base = 3 * field;
-        for (k, v) in value.iter().enumerate() {
-            words[base + k].store(v.to_bits(), RELAXED);
-        }
+        std::array::from_fn(|k| f64::from_bits(words[k].load(RELAXED)))
     }
 
-    /// Asks the cache for particle `i`'s words (72 bytes, so up to two
-    /// lines; see [`prefetch`]).
+    /// Sets slot `i`'s words.
     #[inline]
-    fn prefetch(&self, i: usize) {
-        let words = &self.words[i];
-        prefetch(&words[0]);
-        prefetch(&words[KINEMATIC_WORDS - 1]);
+    fn set_words(&self, i: usize, values: &[f64; KINEMATIC_WORDS]) {
+        for (word, v) in self.words[i].iter().zip(values) {
+            word.store(v.to_bits(), RELAXED);
+        }
     }
 
     #[inline]
     pub(super) fn position(&self, i: usize) -> [f64; 3] {
         self.get(i, 0)
-    }
-    #[inline]
-    pub(super) fn velocity(&self, i: usize) -> [f64; 3] {
-        self.get(i, 1)
-    }
-    #[inline]
-    pub(super) fn omega(&self, i: usize) -> [f64; 3] {
-        self.get(i, 2)
     }
 
     /// Copies the state back into vectors by particle number.
@@ -112,6 +106,49 @@ impl Kinematics {
             position[i] = self.get(a, 0);
             velocity[i] = self.get(a, 1);
             omega[i] = self.get(a, 2);
+        }
+    }
+}
+
+/// The kinematics as a worker's pair pass reads them: its copy
+/// ([`Own::kinematics`]), in which its own particles are current and the
+/// other workers' particles that its rows name were refreshed at the pass's
+/// start.
+struct KinView<'a> {
+    words: &'a [[f64; KINEMATIC_WORDS]],
+}
+
+impl<'a> KinView<'a> {
+    fn of(own: &'a Own<'_>) -> KinView<'a> {
+        KinView { words: &own.kinematics }
+    }
+
+    #[inline(always)]
+    fn get(&self, i: usize, field: usize) -> [f64; 3] {
+        let words = &self.words[i];
+        [words[3 * field], words[3 * field + 1], words[3 * field + 2]]
+    }
+
+    #[inline(always)]
+    fn position(&self, i: usize) -> [f64; 3] {
+        self.get(i, 0)
+    }
+    #[inline(always)]
+    fn velocity(&self, i: usize) -> [f64; 3] {
+        self.get(i, 1)
+    }
+    #[inline(always)]
+    fn omega(&self, i: usize) -> [f64; 3] {
+        self.get(i, 2)
+    }
+
+    /// Asks the cache for slot `i`'s words (72 bytes, so up to two lines;
+    /// see [`prefetch`]).
+    #[inline(always)]
+    fn prefetch(&self, i: usize) {
+        if let Some(words) = self.words.get(i) {
+            prefetch(&words[0]);
+            prefetch(&words[KINEMATIC_WORDS - 1]);
         }
     }
 }
@@ -313,8 +350,15 @@ fn particle_cost(list: &NeighbourList, i: usize) -> usize {
         .get(i + 1)
         .zip(list.partner_offsets.get(i))
         .map_or(0, |(b, a)| b - a);
-    24 + rows + 4 * partners
+    24 + (1 + ROW_PAIR_COST) * rows + 4 * partners
 }
+
+/// A pair in the particle's row also costs its worker the pair pass: on
+/// the benchmark bed 38 ns a listed pair against 1.4 ns a unit of the
+/// particle pass's estimate (thirty-sixth session). Each worker does the
+/// pairs of its own rows (see [`Own::kinematics`]), so the split balances
+/// both passes.
+const ROW_PAIR_COST: usize = 27;
 
 /// The estimated cost of the particles in `range` (see [`particle_cost`]).
 pub(super) fn range_cost(list: &NeighbourList, range: Range<usize>) -> usize {
@@ -740,6 +784,48 @@ pub(super) struct Own<'a> {
     pub rolling: &'a mut [f64],
     pub contacts: &'a mut [u32],
     pub wall_history: &'a mut [[f64; 3]],
+    /// Position, velocity and spin by slot, plain values: the worker's
+    /// own particles, which only it writes, and the other workers'
+    /// particles that its rows name (its imports), refreshed from the
+    /// shared [`Kinematics`] at each pair pass's start. Each worker
+    /// publishes there, after each pass that moves them, its particles
+    /// that the others' rows name (its exports), and all of its particles
+    /// at a segment's end. Filled by [`worker`]; the other slots are
+    /// stale and never read (the pair pass reads only the worker's rows).
+    ///
+    /// Why not the shared words throughout: a relaxed atomic load is a
+    /// plain move on x86-64, but into a general register, from which each
+    /// value then moves to a vector register; the pair pass reads 18 words
+    /// a touching pair, and those moves and the registers they hold
+    /// (spilled to the stack in the drain) cost the benchmark bed 6-8 %
+    /// (thirty-sixth session, `data/bench/dem-timing.txt`). A worker no
+    /// longer takes another's blocks of rows: it could not read their
+    /// particles.
+    pub kinematics: Vec<[f64; KINEMATIC_WORDS]>,
+}
+
+impl Own<'_> {
+    /// Sets field `field` (0 position, 1 velocity, 2 spin) of the worker's
+    /// slot `i` in its copy.
+    #[inline(always)]
+    fn set_kinematics(&mut self, i: usize, field: usize, value: [f64; 3]) {
+        let words = &mut self.kinematics[i];
+        words[3 * field..3 * field + 3].copy_from_slice(&value);
+    }
+
+    /// Copies the words of `slots` (the worker's) to the shared words.
+    fn publish(&self, shared: &Kinematics, slots: impl Iterator<Item = usize>) {
+        for i in slots {
+            shared.set_words(i, &self.kinematics[i]);
+        }
+    }
+
+    /// Field `field` of the worker's slot `i`.
+    #[inline(always)]
+    fn kinematics_of(&self, i: usize, field: usize) -> [f64; 3] {
+        let words = &self.kinematics[i];
+        [words[3 * field], words[3 * field + 1], words[3 * field + 2]]
+    }
 }
 
 /// The thread 0 side effects: progress reports and the history.
@@ -843,22 +929,10 @@ impl Tiles {
     }
 }
 
-#[repr(align(128))]
-#[derive(Default)]
-struct PaddedCounter(AtomicUsize);
-
 struct Shared<'a> {
     team: Team<'a>,
     barrier: SpinBarrier,
     slots: Vec<Slot>,
-    /// The pair pass's rows go in blocks, [`PAIR_BLOCKS`] per worker from
-    /// its own particles. A worker claims its own blocks first, then those
-    /// still left of the others (the pass's cost follows the contacts,
-    /// which gather where the bed is, so fixed rows left one worker
-    /// waiting; claiming any block in turn moved every pair's data between
-    /// the cores each step): each worker's next unclaimed block, reset by
-    /// its owner after the pass.
-    pair_next: Vec<PaddedCounter>,
     /// The workers' particle ranges.
     ranges: Vec<Range<usize>>,
     /// Each block's largest overlap ratio and its row slot, combined in
@@ -880,11 +954,11 @@ struct Shared<'a> {
 /// Runs one segment on `team.threads` workers (the calling thread is
 /// worker 0). `owns` are the workers' particle slices, in order, each
 /// starting on a group boundary. Hands back, beside the sum of the
-/// workers' times, each worker's particle-pass time [ns].
+/// workers' times, each worker's time in its two passes [ns].
 ///
-/// Why each worker's: the pair pass balances itself (a worker that is
-/// done takes the other's blocks), but the particle pass goes by fixed
-/// ranges, and this project's two virtual cores do not run at one speed:
+/// Why each worker's: both passes go by fixed ranges (each worker does
+/// its own rows' pairs, see [`Own::kinematics`]), and this project's two
+/// virtual cores do not run at one speed:
 /// a loop of dependent multiply-adds alone on each core ran 1.3-1.5x
 /// slower on one than on the other for seconds at a time, then level or
 /// the other way (thirty-third session, `data/bench/dem-timing.txt`). On
@@ -913,7 +987,6 @@ pub(super) fn run_segment(
         team,
         barrier: SpinBarrier::new(threads),
         slots: (0..threads).map(|_| Slot::default()).collect(),
-        pair_next: (0..threads).map(|_| PaddedCounter::default()).collect(),
         ranges,
         block_worst: (0..blocks).map(|_| [AtomicU64::new(0), AtomicU64::new(0)]).collect(),
         cancelled: AtomicBool::new(false),
@@ -928,7 +1001,7 @@ pub(super) fn run_segment(
     };
     if threads == 1 {
         let (end, clock, times) = worker(&shared, 0, first, start, goal, clock, reporter);
-        return (end, clock, times, vec![times.particle_ns]);
+        return (end, clock, times, vec![times.pair_ns + times.particle_ns]);
     }
     std::thread::scope(|scope| {
         let shared = &shared;
@@ -945,14 +1018,14 @@ pub(super) fn run_segment(
             let _abandon = AbandonOnPanic(&shared.barrier);
             worker(shared, 0, first, start, goal, clock, reporter)
         };
-        let mut particle_ns = vec![times.particle_ns];
+        let mut particle_ns = vec![times.pair_ns + times.particle_ns];
         for handle in others {
             // A worker that panicked would have left the others spinning, so
             // reaching here means each finished; its end equals worker 0's.
             let other = handle.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic));
             debug_assert_eq!(other.0, end);
             times.add(&other.2);
-            particle_ns.push(other.2.particle_ns);
+            particle_ns.push(other.2.pair_ns + other.2.particle_ns);
         }
         (end, clock, times, particle_ns)
     })
@@ -970,6 +1043,9 @@ fn worker(
     clock: Clock,
     reporter: Option<Reporter<'_>>,
 ) -> (End, Clock, PhaseTimes) {
+    own.kinematics = (0..shared.team.radius.len())
+        .map(|i| shared.team.kinematics.words_of(i))
+        .collect();
     let mut states = vec![ChunkState::default(); own.range.len().div_ceil(CHUNK)];
     let mut free_sums = FreeSums::new(states.len());
     let mut scratches = Box::new(std::array::from_fn(|_| ChunkState::default()));
@@ -989,6 +1065,7 @@ fn worker(
         clock,
         reporter,
     );
+    own.publish(shared.team.kinematics, own.range.clone());
     // After a segment that ends for a list build, a chunk that is not free
     // holds the sums of the last pass that kept them, not of the last
     // pass: nothing reads them then (the next segment starts from the
@@ -1043,6 +1120,39 @@ fn steps(
     );
     let mut batch = Batch::default();
     let tiles = Tiles::of(shared, me, goal);
+    // The other workers' particles that the worker's own rows name as
+    // partners: their words in the worker's copy are refreshed before each
+    // pair pass (see `KinView`).
+    let ghosts: Vec<usize> = {
+        let range = &shared.ranges[me];
+        let list = team.list;
+        let mut ghosts: Vec<usize> = list.partners[list.offsets[range.start]..list.offsets[range.end]]
+            .iter()
+            .map(|&j| j as usize)
+            .filter(|j| !range.contains(j))
+            .collect();
+        ghosts.sort_unstable();
+        ghosts.dedup();
+        ghosts
+    };
+    // The worker's particles that the other workers' rows name as partners:
+    // published to the shared words after each pass that moves them.
+    let exports: Vec<usize> = {
+        let range = &shared.ranges[me];
+        let list = team.list;
+        let mut exports: Vec<usize> = shared
+            .ranges
+            .iter()
+            .enumerate()
+            .filter(|&(w, _)| w != me)
+            .flat_map(|(_, r)| list.partners[list.offsets[r.start]..list.offsets[r.end]].iter())
+            .map(|&j| j as usize)
+            .filter(|j| range.contains(j))
+            .collect();
+        exports.sort_unstable();
+        exports.dedup();
+        exports
+    };
     let mut pass_scratch = Box::<PassScratch>::default();
     let mut mark = std::time::Instant::now();
     // Whether the free chunks hold the next state (see `ChunkState::carried`).
@@ -1054,22 +1164,26 @@ fn steps(
     loop {
         if at == Start::Drift {
             let moved = kick_and_drift(shared, own, clock.steps + 1);
+            own.publish(team.kinematics, exports.iter().copied());
             store_f64(&shared.slots[me].moved_sq, moved);
             times.particle_ns += lap(&mut mark);
             shared.barrier.wait();
             times.wait_ns += lap(&mut mark);
             let moved = shared.slots.iter().map(|s| load_f64(&s.moved_sq)).fold(0.0, f64::max);
             if moved > 0.25 * skin * skin || team.list_stale {
+                own.publish(team.kinematics, own.range.clone());
                 prebuild(shared, me, times, moved, clock.steps);
                 return (End::Rebuild { moved_sq: moved }, clock);
             }
         }
         at = Start::Drift;
         let mut drifted = false;
+        for &g in &ghosts {
+            own.kinematics[g] = team.kinematics.words_of(g);
+        }
 
-        // Pair forces: the worker's own blocks of rows, then any left.
+        // Pair forces.
         batch.pass += 1;
-        let workers = shared.ranges.len();
         // The particle pass's settings, and its stats over the parts it
         // goes in (see `Tiles`).
         let kick_after = !matches!(goal, Goal::Initial);
@@ -1105,57 +1219,44 @@ fn steps(
         }
         let mut ready = 0;
         let mut tiles_done = 0;
-        for owner in (0..workers).map(|k| (me + k) % workers) {
-            let range = &shared.ranges[owner];
-            let block_rows = range.len().div_ceil(PAIR_BLOCKS).max(1);
-            loop {
-                let block = shared.pair_next[owner].0.fetch_add(1, RELAXED);
-                if block >= PAIR_BLOCKS {
-                    break;
+        // The worker's own blocks of rows, in order; with tiles, each tile
+        // is followed by the particles whose pairs are all done.
+        let range = shared.ranges[me].clone();
+        let block_rows = range.len().div_ceil(PAIR_BLOCKS).max(1);
+        for block in 0..PAIR_BLOCKS {
+            let first = (range.start + block * block_rows).min(range.end);
+            let rows = first..(first + block_rows).min(range.end);
+            let mut worst = (0.0f64, 0usize);
+            let tile_rows = if tiles.is_some() { TILE_ROWS } else { rows.len().max(1) };
+            let mut tile_start = rows.start;
+            while tile_start < rows.end {
+                let tile = tile_start..(tile_start + tile_rows).min(rows.end);
+                tile_start = tile.end;
+                let (ratio, particle) = pair_pass(shared, &KinView::of(own), &law, &mut batch, tile);
+                if ratio > worst.0 {
+                    worst = (ratio, particle);
                 }
-                let first = (range.start + block * block_rows).min(range.end);
-                let rows = first..(first + block_rows).min(range.end);
-                // A block of the worker's own taken in turn goes in tiles,
-                // each followed by the particles whose pairs are all done.
-                let in_turn = tiles
-                    .as_ref()
-                    .filter(|t| owner == me && block * t.per_block == tiles_done);
-                let mut worst = (0.0f64, 0usize);
-                let tile_rows = if in_turn.is_some() {
-                    TILE_ROWS
-                } else {
-                    rows.len().max(1)
-                };
-                let mut tile_start = rows.start;
-                while tile_start < rows.end {
-                    let tile = tile_start..(tile_start + tile_rows).min(rows.end);
-                    tile_start = tile.end;
-                    let (ratio, particle) = pair_pass(shared, &law, &mut batch, tile);
-                    if ratio > worst.0 {
-                        worst = (ratio, particle);
-                    }
-                    if let Some(t) = in_turn {
-                        tiles_done += 1;
-                        times.pair_ns += lap(&mut mark);
-                        while let Some((need, groups)) = t.order.get(ready) {
-                            if *need >= tiles_done {
-                                break;
-                            }
-                            particles!(groups.clone());
-                            times.tiled_groups += groups.len() as u64;
-                            ready += 1;
+                if let Some(t) = tiles.as_ref() {
+                    tiles_done += 1;
+                    times.pair_ns += lap(&mut mark);
+                    while let Some((need, groups)) = t.order.get(ready) {
+                        if *need >= tiles_done {
+                            break;
                         }
-                        times.particle_ns += lap(&mut mark);
+                        particles!(groups.clone());
+                        times.tiled_groups += groups.len() as u64;
+                        ready += 1;
                     }
+                    times.particle_ns += lap(&mut mark);
                 }
-                if let Some(t) = in_turn {
-                    // Tiles a block holds: the block's count, not the row count's.
-                    tiles_done = (block + 1) * t.per_block;
-                }
-                let slot = &shared.block_worst[owner * PAIR_BLOCKS + block];
-                store_f64(&slot[0], worst.0);
-                slot[1].store(worst.1 as u64, RELAXED);
             }
+            if let Some(t) = tiles.as_ref() {
+                // Tiles a block holds: the block's count, not the row count's.
+                tiles_done = (block + 1) * t.per_block;
+            }
+            let slot = &shared.block_worst[me * PAIR_BLOCKS + block];
+            store_f64(&slot[0], worst.0);
+            slot[1].store(worst.1 as u64, RELAXED);
         }
         times.pair_ns += lap(&mut mark);
         if kick_after {
@@ -1165,8 +1266,6 @@ fn steps(
         (batch.listed, batch.touching) = (0, 0);
         shared.barrier.wait();
         times.wait_ns += lap(&mut mark);
-        // Nobody claims again before the next pass's barrier.
-        shared.pair_next[me].0.store(0, RELAXED);
         let (ratio, particle) = worst(
             shared
                 .block_worst
@@ -1179,7 +1278,7 @@ fn steps(
         let this_step = clock.steps + u64::from(kick_after);
         if let Err(e) = check_overlap(team, this_step, ratio, particle) {
             catch_up_free(shared, own, states, free_sums, free_passes, block_drifts);
-            publish_free(shared, own, states, free_sums, carried);
+            publish_free(own, states, free_sums, carried);
             return (End::Failed(e), clock);
         }
 
@@ -1200,6 +1299,7 @@ fn steps(
             times.free_particle_steps += stats.free as u64;
             times.gathered_particle_steps += stats.gathered as u64;
         }
+        own.publish(team.kinematics, exports.iter().copied());
         free_passes += usize::from(carried);
         carried = kick_after && drift_ahead;
         *passed = true;
@@ -1221,7 +1321,7 @@ fn steps(
             ($end:expr) => {{
                 if drifted {
                     catch_up_free(shared, own, states, free_sums, free_passes, block_drifts);
-                    restore_full_step(shared, own, states);
+                    restore_full_step(own, states);
                 }
                 return ($end, clock);
             }};
@@ -1336,7 +1436,8 @@ fn steps(
             let moved = shared.slots.iter().map(|s| load_f64(&s.moved_sq)).fold(0.0, f64::max);
             if moved > 0.25 * skin * skin || team.list_stale {
                 catch_up_free(shared, own, states, free_sums, free_passes, block_drifts);
-                publish_free(shared, own, states, free_sums, carried);
+                publish_free(own, states, free_sums, carried);
+                own.publish(team.kinematics, own.range.clone());
                 prebuild(shared, me, times, moved, clock.steps);
                 return (End::Rebuild { moved_sq: moved }, clock);
             }
@@ -1344,7 +1445,7 @@ fn steps(
             // same step count, so all leave at the same step.
             if clock.steps >= team.resplit_at_step {
                 catch_up_free(shared, own, states, free_sums, free_passes, block_drifts);
-                publish_free(shared, own, states, free_sums, carried);
+                publish_free(own, states, free_sums, carried);
                 times.particle_ns += lap(&mut mark);
                 return (End::Resplit, clock);
             }
@@ -1376,13 +1477,12 @@ fn may_end_run(team: &Team<'_>, goal: Goal, clock: &Clock) -> bool {
 
 /// Puts the worker's particles back to their full-step state, which the
 /// last particle pass left in the chunks' states.
-fn restore_full_step(shared: &Shared<'_>, own: &Own<'_>, states: &[ChunkState]) {
-    let kin = shared.team.kinematics;
+fn restore_full_step(own: &mut Own<'_>, states: &[ChunkState]) {
     for (k, i) in own.range.clone().enumerate() {
         let (state, lane) = (&states[k / CHUNK], k % CHUNK);
-        kin.set(i, 0, lane_of(&state.position, lane));
-        kin.set(i, 1, lane_of(&state.velocity, lane));
-        kin.set(i, 2, lane_of(&state.omega, lane));
+        own.set_kinematics(i, 0, lane_of(&state.position, lane));
+        own.set_kinematics(i, 1, lane_of(&state.velocity, lane));
+        own.set_kinematics(i, 2, lane_of(&state.omega, lane));
     }
 }
 
@@ -1419,11 +1519,10 @@ fn kick_and_drift(shared: &Shared<'_>, own: &mut Own<'_>, drifts: u64) -> f64 {
     let dt = team.constants.dt_s;
     let shift_y = team.drift.shift_y(drifts, dt);
     let half = 0.5 * dt;
-    let kin = team.kinematics;
     let mut moved = 0.0f64;
     for (k, i) in own.range.clone().enumerate() {
-        let mut v = kin.velocity(i);
-        let mut w = kin.omega(i);
+        let mut v = own.kinematics_of(i, 1);
+        let mut w = own.kinematics_of(i, 2);
         kick(
             &mut v,
             &mut w,
@@ -1434,7 +1533,8 @@ fn kick_and_drift(shared: &Shared<'_>, own: &mut Own<'_>, drifts: u64) -> f64 {
             own.rolling[k],
             half,
         );
-        moved = moved.max(drift(team, i, kin.position(i), v, w, shift_y));
+        let x = own.kinematics_of(i, 0);
+        moved = moved.max(drift(team, own, i, x, v, w, shift_y));
     }
     moved
 }
@@ -1443,13 +1543,12 @@ fn kick_and_drift(shared: &Shared<'_>, own: &mut Own<'_>, drifts: u64) -> f64 {
 /// and stores position, velocity and spin; returns its squared displacement
 /// since the list was built (zero for a particle the list does not know).
 #[inline]
-fn drift(team: &Team<'_>, i: usize, x: [f64; 3], v: [f64; 3], w: [f64; 3], shift_y: f64) -> f64 {
+fn drift(team: &Team<'_>, own: &mut Own<'_>, i: usize, x: [f64; 3], v: [f64; 3], w: [f64; 3], shift_y: f64) -> f64 {
     let (sx, sz) = (team.constants.side_x_m, team.constants.side_z_m);
     let x = drifted(x, v, team.constants.dt_s, sx, sz);
-    let kin = team.kinematics;
-    kin.set(i, 0, x);
-    kin.set(i, 1, v);
-    kin.set(i, 2, w);
+    own.set_kinematics(i, 0, x);
+    own.set_kinematics(i, 1, v);
+    own.set_kinematics(i, 2, w);
     team.list
         .reference
         .get(i)
@@ -1486,14 +1585,24 @@ fn displacement_sq(x: [f64; 3], reference: [f64; 3], shift_y: f64, side_x: f64, 
 /// contact law runs lane by lane (see [`lanes`]). Each pair's results are
 /// its own, and the batches are drained in pair order, so the largest
 /// overlap is found in the same order as one pair at a time.
-fn pair_pass(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, rows: Range<usize>) -> (f64, usize) {
+fn pair_pass(
+    shared: &Shared<'_>,
+    kin: &KinView<'_>,
+    law: &lanes::LawConstants,
+    batch: &mut Batch,
+    rows: Range<usize>,
+) -> (f64, usize) {
     let team = &shared.team;
     let list = team.list;
-    let kin = team.kinematics;
     let records = team.pairs;
     let material = team.material;
     let constants = team.constants;
     let mut worst = (0.0f64, 0usize);
+    if let Some(uniform) = constants.uniform_pair {
+        for lane in 0..lanes::LANES {
+            lanes::set_pair_constants(&mut batch.input, lane, &uniform);
+        }
+    }
     // One loop over the rows' pairs, not a loop over rows and one over
     // each row's pairs: rows hold few pairs, and a short inner loop's exit
     // was a mispredicted branch a row.
@@ -1540,7 +1649,7 @@ fn pair_pass(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, 
                 records.set_silent(pair);
             }
             if batch.len == lanes::LANES {
-                drain_within_reach(shared, law, batch, &mut worst);
+                drain_within_reach(shared, kin, law, batch, &mut worst);
             }
             continue;
         }
@@ -1594,13 +1703,13 @@ fn pair_pass(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, 
             records.set_silent(pair);
         }
         if batch.len == lanes::LANES {
-            drain(shared, law, batch, &mut worst);
+            drain(shared, kin, law, batch, &mut worst);
         }
     }
     if material.hamaker_j <= 0.0 {
-        drain_within_reach(shared, law, batch, &mut worst);
+        drain_within_reach(shared, kin, law, batch, &mut worst);
     } else {
-        drain(shared, law, batch, &mut worst);
+        drain(shared, kin, law, batch, &mut worst);
     }
     worst
 }
@@ -1610,7 +1719,13 @@ fn pair_pass(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, 
 /// and the gap exactly as the screening of a cohesive pass does, keeps the
 /// pairs that touch, in order, and silences any other (a pair whose
 /// squared distance rounds below the sum of radii but whose gap does not).
-fn drain_within_reach(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, worst: &mut (f64, usize)) {
+fn drain_within_reach(
+    shared: &Shared<'_>,
+    kin: &KinView<'_>,
+    law: &lanes::LawConstants,
+    batch: &mut Batch,
+    worst: &mut (f64, usize),
+) {
     let team = &shared.team;
     let records = team.pairs;
     let mut kept = 0;
@@ -1627,7 +1742,7 @@ fn drain_within_reach(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mu
         }
     }
     batch.len = kept;
-    drain(shared, law, batch, worst);
+    drain(shared, kin, law, batch, worst);
 }
 
 /// Marks slots `i` and `j`, a pair that exerts a force, as pushed or
@@ -1703,14 +1818,19 @@ struct Batch {
 
 /// Runs the contact law of the batch's pairs and stores their outputs, in
 /// pair order.
-fn drain(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, worst: &mut (f64, usize)) {
+fn drain(
+    shared: &Shared<'_>,
+    kin: &KinView<'_>,
+    law: &lanes::LawConstants,
+    batch: &mut Batch,
+    worst: &mut (f64, usize),
+) {
     let n = batch.len;
     if n == 0 {
         return;
     }
     batch.touching += n as u64;
     let team = &shared.team;
-    let kin = team.kinematics;
     let records = team.pairs;
     let material = team.material;
     let constants = team.constants;
@@ -1729,8 +1849,11 @@ fn drain(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, wors
             input.history[k][lane] = history[k];
         }
         input.overlap[lane] = -p.gap;
-        let constants_of_pair = super::PairConstants::of_pair(ri, rj, team.mass[p.i], team.mass[p.j], &constants);
-        lanes::set_pair_constants(input, lane, &constants_of_pair);
+        // Uniform constants are in every lane already (see `pair_pass`).
+        if constants.uniform_pair.is_none() {
+            let constants_of_pair = super::PairConstants::of_pair(ri, rj, team.mass[p.i], team.mass[p.j], &constants);
+            lanes::set_pair_constants(input, lane, &constants_of_pair);
+        }
     }
     lanes::pair_contacts(&batch.input, law, &mut batch.output);
     let input = &batch.input;
@@ -1738,9 +1861,15 @@ fn drain(shared: &Shared<'_>, law: &lanes::LawConstants, batch: &mut Batch, wors
     for (lane, p) in batch.pending[..n].iter().enumerate() {
         let (ri, rj) = (team.radius[p.i], team.radius[p.j]);
         let overlap = input.overlap[lane];
-        let ratio = overlap / ri.min(rj);
-        if ratio > worst.0 {
-            *worst = (ratio, p.i);
+        // The ratio only where it can be the largest: `overlap / r > w`
+        // needs `overlap > w r` exactly, and the margin covers the product's
+        // rounding, so the largest ratio and its particle are the same.
+        let smaller = ri.min(rj);
+        if overlap > worst.0 * smaller * (1.0 - 1e-12) {
+            let ratio = overlap / smaller;
+            if ratio > worst.0 {
+                *worst = (ratio, p.i);
+            }
         }
         let normal = [input.normal[0][lane], input.normal[1][lane], input.normal[2][lane]];
         let normal_force = output.normal_force[lane];
@@ -2121,7 +2250,6 @@ fn particle_pass(
             // needs of its full-step state only what the drift ahead reads.
             let full_step = free || keep || !(kick_after && drift_ahead);
             lanes.advance(kick_after, drift_ahead, turns, (false, full_step), chunk, work, &props);
-            let kin = team.kinematics;
             if free {
                 work.carried = chunk.next;
             }
@@ -2129,8 +2257,8 @@ fn particle_pass(
                 let i = start + lane;
                 let c = &*chunk;
                 if kick_after && !drift_ahead {
-                    kin.set(i, 1, lane_of(&work.velocity, lane));
-                    kin.set(i, 2, lane_of(&work.omega, lane));
+                    own.set_kinematics(i, 1, lane_of(&work.velocity, lane));
+                    own.set_kinematics(i, 2, lane_of(&work.omega, lane));
                 }
                 if stats.bad.is_none() && !c.finite[lane] {
                     stats.bad = Some(i);
@@ -2144,7 +2272,7 @@ fn particle_pass(
                 if kick_after && drift_ahead {
                     if !free {
                         for (field, values) in c.next.iter().enumerate() {
-                            kin.set(i, field, lane_of(values, lane));
+                            own.set_kinematics(i, field, lane_of(values, lane));
                         }
                     }
                     stats.moved_sq = stats.moved_sq.max(c.moved_sq[lane]);
@@ -2350,14 +2478,14 @@ fn free_chunk(team: &Team<'_>, len: usize, c: &mut Chunk, s: &ChunkState) {
     }
 }
 
-/// Writes the worker's free chunks' next state to the shared kinematics,
-/// where the rest of the run looks for it: before a list build, or a
-/// failure, ends the segment. `carried` is whether a pass has left it.
-fn publish_free(shared: &Shared<'_>, own: &Own<'_>, states: &[ChunkState], sums: &FreeSums, carried: bool) {
+/// Writes the worker's free chunks' next state to its kinematics (see
+/// [`Own::kinematics`]), where the rest of the run looks for it: before a
+/// list build, or a failure, ends the segment. `carried` is whether a pass
+/// has left it.
+fn publish_free(own: &mut Own<'_>, states: &[ChunkState], sums: &FreeSums, carried: bool) {
     if !carried {
         return;
     }
-    let kin = shared.team.kinematics;
     let range = own.range.clone();
     for (c, (state, start)) in states.iter().zip(range.clone().step_by(CHUNK)).enumerate() {
         let len = (range.end - start).min(CHUNK);
@@ -2366,7 +2494,7 @@ fn publish_free(shared: &Shared<'_>, own: &Own<'_>, states: &[ChunkState], sums:
         }
         for lane in 0..len {
             for (field, values) in state.carried.iter().enumerate() {
-                kin.set(start + lane, field, lane_of(values, lane));
+                own.set_kinematics(start + lane, field, lane_of(values, lane));
             }
         }
     }
@@ -2389,7 +2517,6 @@ fn gather_and_plate(
 ) {
     let team = &shared.team;
     let list = team.list;
-    let kin = team.kinematics;
     let records = team.pairs;
     let material = team.material;
     let constants = team.constants;
@@ -2422,9 +2549,9 @@ fn gather_and_plate(
             total_roll += mu_r * r * out.normal_abs;
             total_count += u32::from(out.touching);
         }
-        let x = kin.position(i);
-        let v = kin.velocity(i);
-        let w = kin.omega(i);
+        let x = own.kinematics_of(i, 0);
+        let v = own.kinematics_of(i, 1);
+        let w = own.kinematics_of(i, 2);
         let gap = x[1] - r;
         // Van der Waals with the plate (sphere-plane limit of 2.7).
         let mut plate_attraction = 0.0;
