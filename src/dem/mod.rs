@@ -467,6 +467,8 @@ pub struct Simulation {
     /// the others' (estimated cost a nanosecond), by which the next segment
     /// splits the particles (see `team::run_segment`); empty until measured.
     worker_speeds: Vec<f64>,
+    /// Each worker's copies, kept across segments (see [`team::Own::kinematics`]).
+    worker_buffers: Vec<team::WorkerBuffers>,
     /// Segments ended to split the particles anew, and after how many
     /// steps without a build (see [`RESPLIT_STEPS`]; tests lower it).
     resplits: u64,
@@ -797,6 +799,7 @@ impl Simulation {
             skin_rule,
             list_from_step: 0,
             worker_speeds: Vec::new(),
+            worker_buffers: Vec::new(),
             resplits: 0,
             resplit_steps: RESPLIT_STEPS,
         };
@@ -885,8 +888,8 @@ impl Simulation {
             let mut slotted = Slotted::gather(order, p);
             let mut owns = Vec::with_capacity(threads);
             // A team whose workers step in tiles (see `team::Tiles`) keeps the
-            // even split: there most of a worker's particles step inside its
-            // pair pass, which balances itself, and on the benchmark bed at
+            // even split of the estimated cost: there most of a worker's
+            // particles step inside its pair pass, and on the benchmark bed at
             // N = 28000 the split by speed gave 0.976 (18 ABBA pairs of 1500
             // steps, 6 above 1; thirty-third session).
             let listed_pairs = self.neighbours.offsets.last().copied().unwrap_or(0);
@@ -897,11 +900,17 @@ impl Simulation {
                 vec![1.0; threads]
             };
             let ranges = team::particle_ranges(&self.neighbours, n, &weights);
+            // The workers' copies of the kinematics and pair lines, kept from
+            // segment to segment: allocated afresh each time (a fall has
+            // hundreds of segments), their pages were faulted in again on
+            // both threads at once (thirty-sixth session).
+            let mut buffers = std::mem::take(&mut self.worker_buffers);
+            buffers.resize_with(threads, Default::default);
             {
                 let (mut force, mut torque) = (&mut slotted.force[..], &mut slotted.torque[..]);
                 let (mut rolling, mut contacts) = (&mut slotted.rolling[..], &mut slotted.contacts[..]);
                 let mut wall_history = &mut slotted.wall_history[..];
-                for range in ranges.iter().cloned() {
+                for (range, buffer) in ranges.iter().cloned().zip(buffers.iter_mut()) {
                     let len = range.len();
                     let (f, f_rest) = force.split_at_mut(len);
                     let (t, t_rest) = torque.split_at_mut(len);
@@ -915,7 +924,8 @@ impl Simulation {
                         rolling: r,
                         contacts: c,
                         wall_history: w,
-                        kinematics: Vec::new(),
+                        kinematics: &mut buffer.kinematics,
+                        lines: &mut buffer.lines,
                     });
                     (force, torque, rolling, contacts, wall_history) = (f_rest, t_rest, r_rest, c_rest, w_rest);
                 }
@@ -968,6 +978,7 @@ impl Simulation {
                 }),
                 Some(&prebuild),
             );
+            self.worker_buffers = buffers;
             let handback = std::time::Instant::now();
             self.timing.pair_pass_worker_s += times.pair_ns as f64 * 1e-9;
             self.timing.particle_pass_worker_s += times.particle_ns as f64 * 1e-9;

@@ -118,11 +118,7 @@ struct KinView<'a> {
     words: &'a [[f64; KINEMATIC_WORDS]],
 }
 
-impl<'a> KinView<'a> {
-    fn of(own: &'a Own<'_>) -> KinView<'a> {
-        KinView { words: &own.kinematics }
-    }
-
+impl KinView<'_> {
     #[inline(always)]
     fn get(&self, i: usize, field: usize) -> [f64; 3] {
         let words = &self.words[i];
@@ -172,6 +168,45 @@ fn prefetch<T>(value: &T) {
 
 /// The touching flag in a line's flags word.
 const TOUCHING_FLAG: u64 = 2;
+
+/// One pair's output words as plain values, the flags word's bits the
+/// eighth: a worker's copy of the lines (see [`Own::lines`]). Aligned, so
+/// that a line is one cache line.
+#[repr(align(64))]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) struct Line([f64; 8]);
+
+impl Line {
+    /// The line a segment starts from: touching, so that the first pass
+    /// takes each pair's stored history (see [`PairRecords::new`]).
+    const TOUCHING: Line = Line([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, f64::from_bits(TOUCHING_FLAG)]);
+    /// A pair that exerts nothing: every word zero, so that the gather reads
+    /// it as it reads any pair, without a branch or a select (a mispredicted
+    /// branch in a packing). Adding its zeros changes no sum: the sums start
+    /// at +0 and so can never be -0, the one value that adding +0 would
+    /// change.
+    const SILENT: Line = Line([0.0; 8]);
+
+    #[inline(always)]
+    fn flags(&self) -> u64 {
+        self.0[7].to_bits()
+    }
+
+    #[inline(always)]
+    fn of(out: &PairOutput) -> Line {
+        let flags = u64::from(out.active) | if out.touching { TOUCHING_FLAG } else { 0 };
+        Line([
+            out.force_i[0],
+            out.force_i[1],
+            out.force_i[2],
+            out.twist[0],
+            out.twist[1],
+            out.twist[2],
+            out.normal_abs,
+            f64::from_bits(flags),
+        ])
+    }
+}
 
 /// Each listed pair's contact history and what it contributes.
 ///
@@ -241,12 +276,6 @@ impl PairRecords {
         self.output[pair].0[7].load(RELAXED)
     }
 
-    /// Asks the cache for the pair's output line (see [`prefetch`]).
-    #[inline]
-    fn prefetch_output(&self, pair: usize) {
-        prefetch(&self.output[pair]);
-    }
-
     #[inline]
     fn set_history(&self, pair: usize, value: [f64; 3]) {
         for (word, v) in self.history[pair].iter().zip(value) {
@@ -254,55 +283,29 @@ impl PairRecords {
         }
     }
 
-    /// Marks the pair as exerting no force: every word zero, so that the
-    /// gather reads it as it reads any pair, without a branch or a select.
-    /// The line is written anyway (its flags), so the other seven words
-    /// cost seven stores and save the gather a select on each word, twice.
-    #[inline]
+    #[cfg(test)]
     fn set_silent(&self, pair: usize) {
-        for word in &self.output[pair].0 {
-            word.store(0, RELAXED);
-        }
+        self.publish(pair, &Line::SILENT);
     }
 
-    #[inline]
+    #[cfg(test)]
     fn set_output(&self, pair: usize, out: &PairOutput) {
-        let line = &self.output[pair].0;
-        let values = [
-            out.force_i[0],
-            out.force_i[1],
-            out.force_i[2],
-            out.twist[0],
-            out.twist[1],
-            out.twist[2],
-            out.normal_abs,
-        ];
-        for (word, v) in line.iter().zip(values) {
+        self.publish(pair, &Line::of(out));
+    }
+
+    /// Sets the pair's shared line to a worker's `line`.
+    #[inline]
+    fn publish(&self, pair: usize, line: &Line) {
+        for (word, v) in self.output[pair].0.iter().zip(line.0) {
             word.store(v.to_bits(), RELAXED);
         }
-        line[7].store(
-            u64::from(out.active) | if out.touching { TOUCHING_FLAG } else { 0 },
-            RELAXED,
-        );
     }
 
-    /// The pair's output; a silent pair's is zeros. The gather adds them
-    /// rather than skipping the pair (a mispredicted branch in a packing),
-    /// and adding them changes no sum: the sums start at +0 and so can
-    /// never be -0, the one value that adding +0 would change.
+    /// The pair's shared line.
     #[inline]
-    fn output(&self, pair: usize) -> PairOutput {
-        let line = &self.output[pair].0;
-        let flags = line[7].load(RELAXED);
-        let active = flags & 1 != 0;
-        let word = |k: usize| f64::from_bits(line[k].load(RELAXED));
-        PairOutput {
-            force_i: [word(0), word(1), word(2)],
-            twist: [word(3), word(4), word(5)],
-            normal_abs: word(6),
-            active,
-            touching: flags & TOUCHING_FLAG != 0,
-        }
+    fn line(&self, pair: usize) -> Line {
+        let words = &self.output[pair].0;
+        Line(std::array::from_fn(|k| f64::from_bits(words[k].load(RELAXED))))
     }
 
     /// Copies the histories back, zero for the pairs apart.
@@ -801,7 +804,28 @@ pub(super) struct Own<'a> {
     /// (thirty-sixth session, `data/bench/dem-timing.txt`). A worker no
     /// longer takes another's blocks of rows: it could not read their
     /// particles.
+    pub kinematics: &'a mut Vec<[f64; KINEMATIC_WORDS]>,
+    /// Each pair's output line, plain values, as [`Own::kinematics`]: the
+    /// pairs of the worker's rows, which only its pair pass writes, and
+    /// the other workers' pairs whose partner is one of its particles (its
+    /// line imports), copied from the shared [`PairRecords`] after the pair
+    /// pass's barrier. Each worker publishes there, before that barrier,
+    /// its rows' pairs whose partner is another worker's (its line
+    /// exports), and all its rows' lines at a segment's end.
+    ///
+    /// Why: with the shared lines' relaxed atomics each gathered word went
+    /// through a general register, and the gather could not add a line's
+    /// seven words in vector registers; plain, it does (thirty-sixth
+    /// session, 4.5 % of the benchmark bed on one thread).
+    pub lines: &'a mut Vec<Line>,
+}
+
+/// A worker's [`Own::kinematics`] and [`Own::lines`], kept by the
+/// simulation from segment to segment.
+#[derive(Default)]
+pub(super) struct WorkerBuffers {
     pub kinematics: Vec<[f64; KINEMATIC_WORDS]>,
+    pub lines: Vec<Line>,
 }
 
 impl Own<'_> {
@@ -817,6 +841,13 @@ impl Own<'_> {
     fn publish(&self, shared: &Kinematics, slots: impl Iterator<Item = usize>) {
         for i in slots {
             shared.set_words(i, &self.kinematics[i]);
+        }
+    }
+
+    /// Copies the lines of the worker's rows to the shared records.
+    fn publish_lines(&self, records: &PairRecords, list: &NeighbourList) {
+        for pair in list.offsets[self.range.start]..list.offsets[self.range.end] {
+            records.publish(pair, &self.lines[pair]);
         }
     }
 
@@ -1043,9 +1074,11 @@ fn worker(
     clock: Clock,
     reporter: Option<Reporter<'_>>,
 ) -> (End, Clock, PhaseTimes) {
-    own.kinematics = (0..shared.team.radius.len())
-        .map(|i| shared.team.kinematics.words_of(i))
-        .collect();
+    own.kinematics.clear();
+    own.kinematics
+        .extend((0..shared.team.radius.len()).map(|i| shared.team.kinematics.words_of(i)));
+    own.lines.clear();
+    own.lines.resize(shared.team.list.partners.len(), Line::TOUCHING);
     let mut states = vec![ChunkState::default(); own.range.len().div_ceil(CHUNK)];
     let mut free_sums = FreeSums::new(states.len());
     let mut scratches = Box::new(std::array::from_fn(|_| ChunkState::default()));
@@ -1066,6 +1099,7 @@ fn worker(
         reporter,
     );
     own.publish(shared.team.kinematics, own.range.clone());
+    own.publish_lines(shared.team.pairs, shared.team.list);
     // After a segment that ends for a list build, a chunk that is not free
     // holds the sums of the last pass that kept them, not of the last
     // pass: nothing reads them then (the next segment starts from the
@@ -1153,6 +1187,18 @@ fn steps(
         exports.dedup();
         exports
     };
+    // The pairs of the worker's rows whose partner is another worker's
+    // (published before the pair pass's barrier), and the other workers'
+    // pairs whose partner is the worker's (copied after it): see
+    // `Own::lines`.
+    let (line_exports, line_imports): (Vec<usize>, Vec<usize>) = {
+        let range = &shared.ranges[me];
+        let list = team.list;
+        let mine = list.offsets[range.start]..list.offsets[range.end];
+        (0..list.partners.len())
+            .filter(|&pair| mine.contains(&pair) != range.contains(&(list.partners[pair] as usize)))
+            .partition(|pair| mine.contains(pair))
+    };
     let mut pass_scratch = Box::<PassScratch>::default();
     let mut mark = std::time::Instant::now();
     // Whether the free chunks hold the next state (see `ChunkState::carried`).
@@ -1172,6 +1218,7 @@ fn steps(
             let moved = shared.slots.iter().map(|s| load_f64(&s.moved_sq)).fold(0.0, f64::max);
             if moved > 0.25 * skin * skin || team.list_stale {
                 own.publish(team.kinematics, own.range.clone());
+                own.publish_lines(team.pairs, team.list);
                 prebuild(shared, me, times, moved, clock.steps);
                 return (End::Rebuild { moved_sq: moved }, clock);
             }
@@ -1232,7 +1279,8 @@ fn steps(
             while tile_start < rows.end {
                 let tile = tile_start..(tile_start + tile_rows).min(rows.end);
                 tile_start = tile.end;
-                let (ratio, particle) = pair_pass(shared, &KinView::of(own), &law, &mut batch, tile);
+                let kin = KinView { words: own.kinematics };
+                let (ratio, particle) = pair_pass(shared, &kin, own.lines, &law, &mut batch, tile);
                 if ratio > worst.0 {
                     worst = (ratio, particle);
                 }
@@ -1258,6 +1306,12 @@ fn steps(
             store_f64(&slot[0], worst.0);
             slot[1].store(worst.1 as u64, RELAXED);
         }
+        for &pair in &line_exports {
+            // A line silent here and there already needs no copy.
+            if own.lines[pair].flags() != 0 || team.pairs.flags(pair) != 0 {
+                team.pairs.publish(pair, &own.lines[pair]);
+            }
+        }
         times.pair_ns += lap(&mut mark);
         if kick_after {
             times.listed_pair_steps += batch.listed;
@@ -1266,6 +1320,13 @@ fn steps(
         (batch.listed, batch.touching) = (0, 0);
         shared.barrier.wait();
         times.wait_ns += lap(&mut mark);
+        for &pair in &line_imports {
+            // A line that was silent and is still silent needs no copy.
+            if own.lines[pair].flags() != 0 || team.pairs.flags(pair) != 0 {
+                own.lines[pair] = team.pairs.line(pair);
+            }
+        }
+
         let (ratio, particle) = worst(
             shared
                 .block_worst
@@ -1438,6 +1499,7 @@ fn steps(
                 catch_up_free(shared, own, states, free_sums, free_passes, block_drifts);
                 publish_free(own, states, free_sums, carried);
                 own.publish(team.kinematics, own.range.clone());
+                own.publish_lines(team.pairs, team.list);
                 prebuild(shared, me, times, moved, clock.steps);
                 return (End::Rebuild { moved_sq: moved }, clock);
             }
@@ -1588,13 +1650,13 @@ fn displacement_sq(x: [f64; 3], reference: [f64; 3], shift_y: f64, side_x: f64, 
 fn pair_pass(
     shared: &Shared<'_>,
     kin: &KinView<'_>,
+    lines: &mut [Line],
     law: &lanes::LawConstants,
     batch: &mut Batch,
     rows: Range<usize>,
 ) -> (f64, usize) {
     let team = &shared.team;
     let list = team.list;
-    let records = team.pairs;
     let material = team.material;
     let constants = team.constants;
     let mut worst = (0.0f64, 0usize);
@@ -1628,7 +1690,7 @@ fn pair_pass(
         let reach = ri + rj + constants.vdw_cutoff_m;
         let apart = distance_sq >= reach * reach;
         let within_reach = !apart;
-        let flags_before = records.flags(pair);
+        let flags_before = lines[pair].flags();
         if material.hamaker_j <= 0.0 {
             // Without cohesion only a touching pair exerts a force, and a
             // pair apart needs no distance: queue every pair within reach
@@ -1646,10 +1708,10 @@ fn pair_pass(
             };
             batch.len += usize::from(within_reach);
             if apart && flags_before != 0 {
-                records.set_silent(pair);
+                lines[pair] = Line::SILENT;
             }
             if batch.len == lanes::LANES {
-                drain_within_reach(shared, kin, law, batch, &mut worst);
+                drain_within_reach(shared, kin, lines, law, batch, &mut worst);
             }
             continue;
         }
@@ -1683,16 +1745,14 @@ fn pair_pass(
                     forces::vdw_spheres(material.hamaker_j, ri, rj, gap.max(material.minimum_separation_m));
                 force_on_i = scale(normal, attraction);
             }
-            records.set_output(
-                pair,
-                &PairOutput {
-                    force_i: force_on_i,
-                    twist: [0.0; 3],
-                    normal_abs: 0.0,
-                    active: within_reach,
-                    touching: false,
-                },
-            );
+            let line = Line::of(&PairOutput {
+                force_i: force_on_i,
+                twist: [0.0; 3],
+                normal_abs: 0.0,
+                active: within_reach,
+                touching: false,
+            });
+            lines[pair] = line;
         } else if !touching && flags_before != 0 {
             // Without cohesion a pair not touching exerts nothing. A line
             // already silent stays as it is (all zeros), and a touching
@@ -1700,16 +1760,16 @@ fn pair_pass(
             // only a pair that has just come apart is written here: seven
             // stores fewer for every other pair, and a branch that almost
             // always goes the same way (pairs rarely change state).
-            records.set_silent(pair);
+            lines[pair] = Line::SILENT;
         }
         if batch.len == lanes::LANES {
-            drain(shared, kin, law, batch, &mut worst);
+            drain(shared, kin, lines, law, batch, &mut worst);
         }
     }
     if material.hamaker_j <= 0.0 {
-        drain_within_reach(shared, kin, law, batch, &mut worst);
+        drain_within_reach(shared, kin, lines, law, batch, &mut worst);
     } else {
-        drain(shared, kin, law, batch, &mut worst);
+        drain(shared, kin, lines, law, batch, &mut worst);
     }
     worst
 }
@@ -1722,12 +1782,12 @@ fn pair_pass(
 fn drain_within_reach(
     shared: &Shared<'_>,
     kin: &KinView<'_>,
+    lines: &mut [Line],
     law: &lanes::LawConstants,
     batch: &mut Batch,
     worst: &mut (f64, usize),
 ) {
     let team = &shared.team;
-    let records = team.pairs;
     let mut kept = 0;
     for k in 0..batch.len {
         let mut p = batch.pending[k];
@@ -1738,11 +1798,11 @@ fn drain_within_reach(
             batch.pending[kept] = p;
             kept += 1;
         } else if p.flags_before != 0 {
-            records.set_silent(p.pair);
+            lines[p.pair] = Line::SILENT;
         }
     }
     batch.len = kept;
-    drain(shared, kin, law, batch, worst);
+    drain(shared, kin, lines, law, batch, worst);
 }
 
 /// Marks slots `i` and `j`, a pair that exerts a force, as pushed or
@@ -1821,6 +1881,7 @@ struct Batch {
 fn drain(
     shared: &Shared<'_>,
     kin: &KinView<'_>,
+    lines: &mut [Line],
     law: &lanes::LawConstants,
     batch: &mut Batch,
     worst: &mut (f64, usize),
@@ -1895,16 +1956,14 @@ fn drain(
         sub(&mut force_on_i, scale(normal, normal_force));
         add(&mut force_on_i, tangential);
         mark_pushed(shared, p.i, p.j, batch.pass);
-        records.set_output(
-            p.pair,
-            &PairOutput {
-                force_i: force_on_i,
-                twist: cross(normal, tangential),
-                normal_abs: (normal_force - pull_weight * attraction).abs(),
-                active: true,
-                touching: true,
-            },
-        );
+        let line = Line::of(&PairOutput {
+            force_i: force_on_i,
+            twist: cross(normal, tangential),
+            normal_abs: (normal_force - pull_weight * attraction).abs(),
+            active: true,
+            touching: true,
+        });
+        lines[p.pair] = line;
     }
     batch.len = 0;
 }
@@ -2224,7 +2283,7 @@ fn particle_pass(
             // the part's end they only steer a prefetch, a hint).
             let next = pushed_lanes(shared, start + len, pass);
             if next != 0 {
-                prefetch_lines_ahead(team, start + len, range.end, next);
+                prefetch_lines_ahead(team, own.lines, start + len, range.end, next);
             }
             let pushed = if next_pushed.0 == start {
                 next_pushed.1
@@ -2298,7 +2357,7 @@ fn particle_pass(
 /// of each was 29 % of the step loop's samples on the benchmark bed. A
 /// prefetch is a hint: it changes no value.
 #[inline]
-fn prefetch_lines_ahead(team: &Team<'_>, start: usize, end: usize, pushed: u32) {
+fn prefetch_lines_ahead(team: &Team<'_>, lines: &[Line], start: usize, end: usize, pushed: u32) {
     let list = team.list;
     let stop = (start + CHUNK).min(end);
     if start >= stop || list.gather_offsets.len() <= stop {
@@ -2308,7 +2367,7 @@ fn prefetch_lines_ahead(team: &Team<'_>, start: usize, end: usize, pushed: u32) 
     // the benchmark bed's particle pass about 12 % (thirty-first session).
     if pushed == u32::MAX >> (32 - CHUNK) {
         for &entry in &list.gather[list.gather_offsets[start]..list.gather_offsets[stop]] {
-            team.pairs.prefetch_output((entry & !AS_PARTNER) as usize);
+            prefetch(&lines[(entry & !AS_PARTNER) as usize]);
         }
         return;
     }
@@ -2317,7 +2376,7 @@ fn prefetch_lines_ahead(team: &Team<'_>, start: usize, end: usize, pushed: u32) 
             continue;
         }
         for &entry in &list.gather[list.gather_offsets[i]..list.gather_offsets[i + 1]] {
-            team.pairs.prefetch_output((entry & !AS_PARTNER) as usize);
+            prefetch(&lines[(entry & !AS_PARTNER) as usize]);
         }
     }
 }
@@ -2517,7 +2576,6 @@ fn gather_and_plate(
 ) {
     let team = &shared.team;
     let list = team.list;
-    let records = team.pairs;
     let material = team.material;
     let constants = team.constants;
     let mu_r = material.rolling_friction;
@@ -2528,9 +2586,6 @@ fn gather_and_plate(
         let i = start + lane;
         let k = i - own.range.start;
         let r = team.radius[i];
-        let mut total_f = [0.0; 3];
-        let mut total_t = [0.0; 3];
-        let mut total_roll = 0.0;
         let mut total_count = 0u32;
         // Pairs apart are summed too, as zeros (see `PairRecords::output`):
         // skipping them was a mispredicted branch. A pair gathered as
@@ -2541,14 +2596,24 @@ fn gather_and_plate(
         } else {
             0..0
         };
+        // Each line's seven words at once: its force times the sign, its
+        // twist times r, its |F_n| times mu_r r, each added to its own sum
+        // as the three sums above would be (`mu_r * r * |F_n|` is
+        // `(mu_r * r) * |F_n|`), so the bits are theirs.
+        let roll_scale = mu_r * r;
+        let mut sums = [0.0f64; 7];
         for &entry in &list.gather[entries] {
-            let out = records.output((entry & !AS_PARTNER) as usize);
+            let line = &own.lines[(entry & !AS_PARTNER) as usize];
             let sign = if entry & AS_PARTNER != 0 { -1.0 } else { 1.0 };
-            add(&mut total_f, scale(out.force_i, sign));
-            add(&mut total_t, scale(out.twist, r));
-            total_roll += mu_r * r * out.normal_abs;
-            total_count += u32::from(out.touching);
+            let factor = [sign, sign, sign, r, r, r, roll_scale];
+            for k in 0..7 {
+                sums[k] += line.0[k] * factor[k];
+            }
+            total_count += u32::from(line.flags() & TOUCHING_FLAG != 0);
         }
+        let mut total_f = [sums[0], sums[1], sums[2]];
+        let total_t = [sums[3], sums[4], sums[5]];
+        let total_roll = sums[6];
         let x = own.kinematics_of(i, 0);
         let v = own.kinematics_of(i, 1);
         let w = own.kinematics_of(i, 2);
