@@ -892,8 +892,8 @@ pub(super) const TILE_FROM_PAIRS: usize = 16_384;
 /// worker takes its own blocks of rows in tiles of [`TILE_ROWS`], and after
 /// each tile steps the groups of particles whose pairs are all done: their
 /// lines are a tile or two old. The rest (particles with a pair in another
-/// worker's rows or across a periodic side, and those of a block another
-/// worker took) go after the pair pass's barrier, as before.
+/// worker's rows or across a periodic side) go after the pair pass's
+/// barrier, as before.
 ///
 /// Bits: a particle's step reads its own state and its pairs' lines, and a
 /// pair reads its two particles' kinematics; a group is stepped only once
