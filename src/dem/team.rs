@@ -1674,7 +1674,9 @@ fn pair_pass(
         // The partner a few pairs on: partners lie ahead in slot order by
         // up to a layer of cells, beyond L2 at N = 28000, and in no order
         // the hardware prefetcher follows.
-        kin.prefetch(list.partners[(pair + PARTNER_PREFETCH_DISTANCE).min(pairs.end - 1)] as usize);
+        if let Some(&ahead) = list.partners.get(pair + PARTNER_PREFETCH_DISTANCE) {
+            kin.prefetch(ahead as usize);
+        }
         let i = list.owners[pair] as usize;
         let xi = kin.position(i);
         let ri = team.radius[i];
@@ -1696,13 +1698,15 @@ fn pair_pass(
             // pair apart needs no distance: queue every pair within reach
             // with its squared distance, and let the drain take the root
             // and decide whether it touches (see `drain_within_reach`).
-            batch.pending[batch.len] = Pending {
+            batch.pending[batch.len & (lanes::LANES - 1)] = Pending {
                 pair,
                 i,
                 j,
                 d,
                 distance: distance_sq,
                 gap: 0.0,
+                ri,
+                rj,
                 touched_before: flags_before & TOUCHING_FLAG != 0,
                 flags_before,
             };
@@ -1725,13 +1729,15 @@ fn pair_pass(
         // alone, see `PairRecords`); a touching one is also queued, with
         // whether it touched before, and written in full when its batch
         // is drained.
-        batch.pending[batch.len] = Pending {
+        batch.pending[batch.len & (lanes::LANES - 1)] = Pending {
             pair,
             i,
             j,
             d,
             distance,
             gap,
+            ri,
+            rj,
             touched_before: flags_before & TOUCHING_FLAG != 0,
             flags_before,
         };
@@ -1787,15 +1793,14 @@ fn drain_within_reach(
     batch: &mut Batch,
     worst: &mut (f64, usize),
 ) {
-    let team = &shared.team;
     let mut kept = 0;
-    for k in 0..batch.len {
+    for k in 0..batch.len.min(lanes::LANES) {
         let mut p = batch.pending[k];
-        let (ri, rj) = (team.radius[p.i], team.radius[p.j]);
+        let (ri, rj) = (p.ri, p.rj);
         p.distance = p.distance.sqrt();
         p.gap = p.distance - ri - rj;
         if p.gap < 0.0 {
-            batch.pending[kept] = p;
+            batch.pending[kept & (lanes::LANES - 1)] = p;
             kept += 1;
         } else if p.flags_before != 0 {
             lines[p.pair] = Line::SILENT;
@@ -1843,6 +1848,9 @@ struct Pending {
     distance: f64,
     /// Surface gap, negative [m].
     gap: f64,
+    /// The two radii [m], as the screening loaded them.
+    ri: f64,
+    rj: f64,
     /// Whether it touched at the last step (so its history counts).
     touched_before: bool,
     /// Its line's flags word as the last step left it.
@@ -1897,7 +1905,7 @@ fn drain(
     let constants = team.constants;
     let pull_weight = net_weight(material.rolling_load);
     for (lane, p) in batch.pending[..n].iter().enumerate() {
-        let (ri, rj) = (team.radius[p.i], team.radius[p.j]);
+        let (ri, rj) = (p.ri, p.rj);
         let normal = scale(p.d, 1.0 / p.distance);
         let (vi, vj) = (kin.velocity(p.i), kin.velocity(p.j));
         let (wi, wj) = (kin.omega(p.i), kin.omega(p.j));
@@ -1920,7 +1928,7 @@ fn drain(
     let input = &batch.input;
     let output = &batch.output;
     for (lane, p) in batch.pending[..n].iter().enumerate() {
-        let (ri, rj) = (team.radius[p.i], team.radius[p.j]);
+        let (ri, rj) = (p.ri, p.rj);
         let overlap = input.overlap[lane];
         // The ratio only where it can be the largest: `overlap / r > w`
         // needs `overlap > w r` exactly, and the margin covers the product's
