@@ -316,7 +316,8 @@ impl PairRecords {
     }
 }
 
-/// An estimate of slot `i`'s share of the particle pass: a pair gathered
+/// An estimate of slot `i`'s share of its worker's two passes (the pair pass
+/// through [`ROW_PAIR_COST`]), and within the particle pass: a pair gathered
 /// from the particle's own row is read in sequence, one gathered as
 /// partner is a scattered read that costs about four times as much
 /// (measured on the benchmark bed), and the rest of a particle's work (its
