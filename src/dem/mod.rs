@@ -324,17 +324,11 @@ fn kick_linear(v: &mut [f64; 3], f: &[f64; 3], inverse_mass: f64, half: f64) {
     }
 }
 
-#[inline]
+#[cfg(test)]
 fn add(a: &mut [f64; 3], b: [f64; 3]) {
     a[0] += b[0];
     a[1] += b[1];
     a[2] += b[2];
-}
-#[inline]
-fn sub(a: &mut [f64; 3], b: [f64; 3]) {
-    a[0] -= b[0];
-    a[1] -= b[1];
-    a[2] -= b[2];
 }
 #[inline]
 fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {

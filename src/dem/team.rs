@@ -31,8 +31,8 @@ use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, AtomicUsize, Ordering}
 use super::lanes;
 use super::neighbours::{AS_PARTNER, Geometry, NeighbourList, Plan, Rows, periodic, wrap};
 use super::{
-    Constants, DemError, FieldShape, FieldSpec, HistorySample, Material, Progress, RollingLoad, RunStatus, add, cross,
-    dot, forces, kick, kick_linear, local_field, scale, sub,
+    Constants, DemError, FieldShape, FieldSpec, HistorySample, Material, Progress, RollingLoad, RunStatus, cross, dot,
+    forces, kick, kick_linear, local_field, scale,
 };
 
 /// Words per particle in the kinematics: position, velocity, spin.
@@ -166,7 +166,8 @@ fn prefetch<T>(value: &T) {
     let _ = value;
 }
 
-/// The touching flag in a line's flags word.
+/// The active and touching flags in a line's flags word.
+const ACTIVE_FLAG: u64 = 1;
 const TOUCHING_FLAG: u64 = 2;
 
 /// One pair's output words as plain values, the flags word's bits the
@@ -194,7 +195,7 @@ impl Line {
 
     #[inline(always)]
     fn of(out: &PairOutput) -> Line {
-        let flags = u64::from(out.active) | if out.touching { TOUCHING_FLAG } else { 0 };
+        let flags = if out.active { ACTIVE_FLAG } else { 0 } | if out.touching { TOUCHING_FLAG } else { 0 };
         Line([
             out.force_i[0],
             out.force_i[1],
@@ -1699,18 +1700,14 @@ fn pair_pass(
             // pair apart needs no distance: queue every pair within reach
             // with its squared distance, and let the drain take the root
             // and decide whether it touches (see `drain_within_reach`).
-            batch.pending[batch.len & (lanes::LANES - 1)] = Pending {
-                pair,
-                i,
-                j,
+            batch.pending.set(
+                batch.len & (lanes::LANES - 1),
+                (pair, i, j),
                 d,
-                distance: distance_sq,
-                gap: 0.0,
-                ri,
-                rj,
-                touched_before: flags_before & TOUCHING_FLAG != 0,
+                (distance_sq, 0.0),
+                (ri, rj),
                 flags_before,
-            };
+            );
             batch.len += usize::from(within_reach);
             if apart && flags_before != 0 {
                 lines[pair] = Line::SILENT;
@@ -1730,18 +1727,14 @@ fn pair_pass(
         // alone, see `PairRecords`); a touching one is also queued, with
         // whether it touched before, and written in full when its batch
         // is drained.
-        batch.pending[batch.len & (lanes::LANES - 1)] = Pending {
-            pair,
-            i,
-            j,
+        batch.pending.set(
+            batch.len & (lanes::LANES - 1),
+            (pair, i, j),
             d,
-            distance,
-            gap,
-            ri,
-            rj,
-            touched_before: flags_before & TOUCHING_FLAG != 0,
+            (distance, gap),
+            (ri, rj),
             flags_before,
-        };
+        );
         batch.len += usize::from(touching);
         if material.hamaker_j > 0.0 {
             let mut force_on_i = [0.0; 3];
@@ -1794,20 +1787,32 @@ fn drain_within_reach(
     batch: &mut Batch,
     worst: &mut (f64, usize),
 ) {
-    let mut kept = 0;
-    for k in 0..batch.len.min(lanes::LANES) {
-        let mut p = batch.pending[k];
-        let (ri, rj) = (p.ri, p.rj);
-        p.distance = p.distance.sqrt();
-        p.gap = p.distance - ri - rj;
-        if p.gap < 0.0 {
-            batch.pending[kept & (lanes::LANES - 1)] = p;
-            kept += 1;
-        } else if p.flags_before != 0 {
-            lines[p.pair] = Line::SILENT;
-        }
+    let n = batch.len.min(lanes::LANES);
+    let p = &mut batch.pending;
+    // Lane by lane over the whole batch, so that the roots run in vector
+    // registers; lanes past `n` hold stale values, computed on and ignored.
+    let mut touching = 0u32;
+    for l in 0..lanes::LANES {
+        p.distance[l] = p.distance[l].sqrt();
+        p.gap[l] = p.distance[l] - p.ri[l] - p.rj[l];
+        touching |= u32::from(p.gap[l] < 0.0) << l;
     }
-    batch.len = kept;
+    let all = (1u32 << n) - 1;
+    // Without cohesion the reach is the sum of radii, so a pair within it
+    // almost always touches: the rare one that does not is taken out, the
+    // others keeping their order.
+    if touching & all != all {
+        let mut kept = 0;
+        for k in 0..n {
+            if touching >> k & 1 != 0 {
+                p.move_lane(k, kept);
+                kept += 1;
+            } else if p.flags_before[k] != 0 {
+                lines[p.pair[k]] = Line::SILENT;
+            }
+        }
+        batch.len = kept;
+    }
     drain(shared, kin, lines, law, batch, worst);
 }
 
@@ -1838,29 +1843,73 @@ fn pushed_lanes(shared: &Shared<'_>, first: usize, pass: u64) -> u32 {
 /// How many pairs ahead the pair pass asks for a partner's kinematics.
 const PARTNER_PREFETCH_DISTANCE: usize = 16;
 
-/// A touching pair waiting for its batch.
+/// The pairs waiting for a batch, lane by lane (arrays of lanes, not an
+/// array of pairs, so that the drains' arithmetic on them runs in vector
+/// registers: as an array of pairs, the drain copied each pair whole and
+/// took its root, its reciprocal and its overlap ratio one lane at a time).
 #[derive(Clone, Copy, Default)]
 struct Pending {
-    pair: usize,
-    i: usize,
-    j: usize,
+    pair: [usize; lanes::LANES],
+    i: [usize; lanes::LANES],
+    j: [usize; lanes::LANES],
     /// `x_j - x_i`, periodic [m].
-    d: [f64; 3],
-    distance: f64,
+    d: [[f64; lanes::LANES]; 3],
+    /// The distance [m] (in a pass without cohesion, its square until
+    /// [`drain_within_reach`] takes the root).
+    distance: [f64; lanes::LANES],
     /// Surface gap, negative [m].
-    gap: f64,
+    gap: [f64; lanes::LANES],
     /// The two radii [m], as the screening loaded them.
-    ri: f64,
-    rj: f64,
-    /// Whether it touched at the last step (so its history counts).
-    touched_before: bool,
-    /// Its line's flags word as the last step left it.
-    flags_before: u64,
+    ri: [f64; lanes::LANES],
+    rj: [f64; lanes::LANES],
+    /// Its line's flags word as the last step left it (whether it touched
+    /// then, so that its history counts).
+    flags_before: [u64; lanes::LANES],
+}
+
+impl Pending {
+    #[inline(always)]
+    fn set(
+        &mut self,
+        lane: usize,
+        (pair, i, j): (usize, usize, usize),
+        d: [f64; 3],
+        (distance, gap): (f64, f64),
+        (ri, rj): (f64, f64),
+        flags_before: u64,
+    ) {
+        self.pair[lane] = pair;
+        self.i[lane] = i;
+        self.j[lane] = j;
+        for (row, value) in self.d.iter_mut().zip(d) {
+            row[lane] = value;
+        }
+        self.distance[lane] = distance;
+        self.gap[lane] = gap;
+        self.ri[lane] = ri;
+        self.rj[lane] = rj;
+        self.flags_before[lane] = flags_before;
+    }
+
+    /// Copies lane `from` into lane `to`.
+    fn move_lane(&mut self, from: usize, to: usize) {
+        self.pair[to] = self.pair[from];
+        self.i[to] = self.i[from];
+        self.j[to] = self.j[from];
+        for row in &mut self.d {
+            row[to] = row[from];
+        }
+        self.distance[to] = self.distance[from];
+        self.gap[to] = self.gap[from];
+        self.ri[to] = self.ri[from];
+        self.rj[to] = self.rj[from];
+        self.flags_before[to] = self.flags_before[from];
+    }
 }
 
 #[derive(Default)]
 struct Batch {
-    pending: [Pending; lanes::LANES],
+    pending: Pending,
     len: usize,
     /// The pair passes of the segment so far, this one included: every
     /// worker counts the same. A pair that exerts a force (touching, or
@@ -1883,6 +1932,8 @@ struct Batch {
     touching: u64,
     input: lanes::ContactInputs,
     output: lanes::ContactOutputs,
+    /// The first seven words of each drained pair's line (see [`drain`]).
+    words: [[f64; lanes::LANES]; 7],
 }
 
 /// Runs the contact law of the batch's pairs and stores their outputs, in
@@ -1895,7 +1946,7 @@ fn drain(
     batch: &mut Batch,
     worst: &mut (f64, usize),
 ) {
-    let n = batch.len;
+    let n = batch.len.min(lanes::LANES);
     if n == 0 {
         return;
     }
@@ -1905,74 +1956,102 @@ fn drain(
     let material = team.material;
     let constants = team.constants;
     let pull_weight = net_weight(material.rolling_load);
-    for (lane, p) in batch.pending[..n].iter().enumerate() {
-        let (ri, rj) = (p.ri, p.rj);
-        let normal = scale(p.d, 1.0 / p.distance);
-        let (vi, vj) = (kin.velocity(p.i), kin.velocity(p.j));
-        let (wi, wj) = (kin.omega(p.i), kin.omega(p.j));
-        let history = records.history(p.pair, p.touched_before);
-        let input = &mut batch.input;
+    let p = &batch.pending;
+    let input = &mut batch.input;
+    // What is arithmetic on the pairs' own values, lane by lane over the
+    // whole batch (lanes past `n` compute on stale values, ignored).
+    for l in 0..lanes::LANES {
+        let inverse = 1.0 / p.distance[l];
         for k in 0..3 {
-            input.normal[k][lane] = normal[k];
+            input.normal[k][l] = p.d[k][l] * inverse;
+        }
+        input.overlap[l] = -p.gap[l];
+    }
+    for lane in 0..n {
+        let (i, j) = (p.i[lane], p.j[lane]);
+        let (ri, rj) = (p.ri[lane], p.rj[lane]);
+        let (vi, vj) = (kin.velocity(i), kin.velocity(j));
+        let (wi, wj) = (kin.omega(i), kin.omega(j));
+        let history = records.history(p.pair[lane], p.flags_before[lane] & TOUCHING_FLAG != 0);
+        for k in 0..3 {
             input.velocity_difference[k][lane] = vi[k] - vj[k];
             input.spin[k][lane] = ri * wi[k] + rj * wj[k];
             input.history[k][lane] = history[k];
         }
-        input.overlap[lane] = -p.gap;
         // Uniform constants are in every lane already (see `pair_pass`).
         if constants.uniform_pair.is_none() {
-            let constants_of_pair = super::PairConstants::of_pair(ri, rj, team.mass[p.i], team.mass[p.j], &constants);
+            let constants_of_pair = super::PairConstants::of_pair(ri, rj, team.mass[i], team.mass[j], &constants);
             lanes::set_pair_constants(input, lane, &constants_of_pair);
         }
     }
     lanes::pair_contacts(&batch.input, law, &mut batch.output);
     let input = &batch.input;
     let output = &batch.output;
-    for (lane, p) in batch.pending[..n].iter().enumerate() {
-        let (ri, rj) = (p.ri, p.rj);
-        let overlap = input.overlap[lane];
-        // The ratio only where it can be the largest: `overlap / r > w`
-        // needs `overlap > w r` exactly, and the margin covers the product's
-        // rounding, so the largest ratio and its particle are the same.
-        let smaller = ri.min(rj);
-        if overlap > worst.0 * smaller * (1.0 - 1e-12) {
-            let ratio = overlap / smaller;
+    // The largest overlap ratio: every lane's at once, and the lanes looked
+    // at one by one, in order, only when one of them beats the worst so far
+    // (a few times a pass). The same ratios and the same first particle
+    // to reach the largest as one lane at a time.
+    let mut ratio = [0.0; lanes::LANES];
+    let mut beaten = false;
+    for (l, ratio) in ratio.iter_mut().enumerate() {
+        *ratio = input.overlap[l] / p.ri[l].min(p.rj[l]);
+        beaten |= (l < n) & (*ratio > worst.0);
+    }
+    if beaten {
+        for (&ratio, &i) in ratio[..n].iter().zip(&p.i) {
             if ratio > worst.0 {
-                *worst = (ratio, p.i);
+                *worst = (ratio, i);
             }
         }
-        let normal = [input.normal[0][lane], input.normal[1][lane], input.normal[2][lane]];
-        let normal_force = output.normal_force[lane];
+    }
+    // The van der Waals pull of the pairs within its cut-off, one at a
+    // time (a pass with cohesion only); zero for the others.
+    let mut attraction = [0.0; lanes::LANES];
+    let mut pulled = [false; lanes::LANES];
+    if material.hamaker_j > 0.0 {
+        for lane in 0..n {
+            let gap = p.gap[lane];
+            if gap < constants.vdw_cutoff_m {
+                let (ri, rj) = (p.ri[lane], p.rj[lane]);
+                attraction[lane] =
+                    forces::vdw_spheres(material.hamaker_j, ri, rj, gap.max(material.minimum_separation_m));
+                pulled[lane] = true;
+            }
+        }
+    }
+    // Each line's words, lane by lane over the whole batch: the operations
+    // of one pair at a time, `n F_vdw - n F_n + F_t` (from +0 where no
+    // pull acts), `n x F_t` and `|F_n - w F_vdw|`.
+    let words = &mut batch.words;
+    for l in 0..lanes::LANES {
+        let normal = [input.normal[0][l], input.normal[1][l], input.normal[2][l]];
+        let normal_force = output.normal_force[l];
         let tangential = [
-            output.tangential[0][lane],
-            output.tangential[1][lane],
-            output.tangential[2][lane],
+            output.tangential[0][l],
+            output.tangential[1][l],
+            output.tangential[2][l],
         ];
+        let twist = cross(normal, tangential);
+        for k in 0..3 {
+            let pull = if pulled[l] { normal[k] * attraction[l] } else { 0.0 };
+            words[k][l] = pull - normal[k] * normal_force + tangential[k];
+            words[3 + k][l] = twist[k];
+        }
+        words[6][l] = (normal_force - pull_weight * attraction[l]).abs();
+    }
+    let touching = f64::from_bits(ACTIVE_FLAG | TOUCHING_FLAG);
+    for lane in 0..n {
+        let pair = p.pair[lane];
         records.set_history(
-            p.pair,
+            pair,
             [
                 output.history[0][lane],
                 output.history[1][lane],
                 output.history[2][lane],
             ],
         );
-        let mut force_on_i = [0.0; 3];
-        let mut attraction = 0.0;
-        if material.hamaker_j > 0.0 && p.gap < constants.vdw_cutoff_m {
-            attraction = forces::vdw_spheres(material.hamaker_j, ri, rj, p.gap.max(material.minimum_separation_m));
-            force_on_i = scale(normal, attraction);
-        }
-        sub(&mut force_on_i, scale(normal, normal_force));
-        add(&mut force_on_i, tangential);
-        mark_pushed(shared, p.i, p.j, batch.pass);
-        let line = Line::of(&PairOutput {
-            force_i: force_on_i,
-            twist: cross(normal, tangential),
-            normal_abs: (normal_force - pull_weight * attraction).abs(),
-            active: true,
-            touching: true,
-        });
-        lines[p.pair] = line;
+        mark_pushed(shared, p.i[lane], p.j[lane], batch.pass);
+        lines[pair] = Line(std::array::from_fn(|k| words.get(k).map_or(touching, |row| row[lane])));
     }
     batch.len = 0;
 }
@@ -3057,6 +3136,7 @@ impl Lanes {
 
 #[cfg(test)]
 mod tests {
+    use super::super::add;
     use super::*;
 
     /// The rule of `PairRecords`: a pair's stored tangential spring counts
