@@ -1672,19 +1672,26 @@ fn pair_pass(
     // was a mispredicted branch a row.
     let pairs = list.offsets[rows.start]..list.offsets[rows.end];
     batch.listed += pairs.len() as u64;
-    for pair in pairs.clone() {
+    // The rows' owners and partners side by side, and the batch's length
+    // in a local between drains: indexed, and through `batch`, both were
+    // loaded, checked and stored again for every pair.
+    let owners = &list.owners[pairs.clone()];
+    let partners = &list.partners[pairs.clone()];
+    let radius = team.radius;
+    let mut len = batch.len;
+    for (k, (&i, &j)) in owners.iter().zip(partners).enumerate() {
+        let pair = pairs.start + k;
         // The partner a few pairs on: partners lie ahead in slot order by
         // up to a layer of cells, beyond L2 at N = 28000, and in no order
         // the hardware prefetcher follows.
-        if let Some(&ahead) = list.partners.get(pair + PARTNER_PREFETCH_DISTANCE) {
+        if let Some(&ahead) = partners.get(k + PARTNER_PREFETCH_DISTANCE) {
             kin.prefetch(ahead as usize);
         }
-        let i = list.owners[pair] as usize;
+        let (i, j) = (i as usize, j as usize);
         let xi = kin.position(i);
-        let ri = team.radius[i];
-        let j = list.partners[pair] as usize;
+        let ri = radius[i];
         let xj = kin.position(j);
-        let rj = team.radius[j];
+        let rj = radius[j];
         let d = [
             periodic(xj[0] - xi[0], constants.side_x_m),
             xj[1] - xi[1],
@@ -1701,19 +1708,21 @@ fn pair_pass(
             // with its squared distance, and let the drain take the root
             // and decide whether it touches (see `drain_within_reach`).
             batch.pending.set(
-                batch.len & (lanes::LANES - 1),
+                len & (lanes::LANES - 1),
                 (pair, i, j),
                 d,
                 (distance_sq, 0.0),
                 (ri, rj),
                 flags_before,
             );
-            batch.len += usize::from(within_reach);
+            len += usize::from(within_reach);
             if apart && flags_before != 0 {
                 lines[pair] = Line::SILENT;
             }
-            if batch.len == lanes::LANES {
+            if len == lanes::LANES {
+                batch.len = len;
                 drain_within_reach(shared, kin, lines, law, batch, &mut worst);
+                len = batch.len;
             }
             continue;
         }
@@ -1728,14 +1737,14 @@ fn pair_pass(
         // whether it touched before, and written in full when its batch
         // is drained.
         batch.pending.set(
-            batch.len & (lanes::LANES - 1),
+            len & (lanes::LANES - 1),
             (pair, i, j),
             d,
             (distance, gap),
             (ri, rj),
             flags_before,
         );
-        batch.len += usize::from(touching);
+        len += usize::from(touching);
         if material.hamaker_j > 0.0 {
             let mut force_on_i = [0.0; 3];
             if within_reach && !touching && gap < constants.vdw_cutoff_m {
@@ -1762,10 +1771,13 @@ fn pair_pass(
             // always goes the same way (pairs rarely change state).
             lines[pair] = Line::SILENT;
         }
-        if batch.len == lanes::LANES {
+        if len == lanes::LANES {
+            batch.len = len;
             drain(shared, kin, lines, law, batch, &mut worst);
+            len = batch.len;
         }
     }
+    batch.len = len;
     if material.hamaker_j <= 0.0 {
         drain_within_reach(shared, kin, lines, law, batch, &mut worst);
     } else {
