@@ -2460,14 +2460,19 @@ fn particle_pass(
 fn prefetch_lines_ahead(team: &Team<'_>, lines: &[Line], start: usize, end: usize, pushed: u32) {
     let list = team.list;
     let stop = (start + CHUNK).min(end);
-    if start >= stop || list.gather_offsets.len() <= stop {
+    let offsets = &list.partner_offsets;
+    if start >= stop || offsets.len() <= stop {
         return;
     }
-    // A whole chunk pushed (a packing) in one loop: a test a particle cost
-    // the benchmark bed's particle pass about 12 % (thirty-first session).
+    // Only the lines the particles gather as partner, which lie scattered:
+    // those of their own rows lie in sequence, which the hardware
+    // prefetcher follows (asking for them as well cost the benchmark bed
+    // 3 %, thirty-seventh session). A whole chunk pushed (a packing) in
+    // one loop: a test a particle cost the benchmark bed's particle pass
+    // about 12 % (thirty-first session).
     if pushed == u32::MAX >> (32 - CHUNK) {
-        for &entry in &list.gather[list.gather_offsets[start]..list.gather_offsets[stop]] {
-            prefetch(&lines[(entry & !AS_PARTNER) as usize]);
+        for &pair in &list.by_partner[offsets[start]..offsets[stop]] {
+            prefetch(&lines[pair as usize]);
         }
         return;
     }
@@ -2475,8 +2480,8 @@ fn prefetch_lines_ahead(team: &Team<'_>, lines: &[Line], start: usize, end: usiz
         if pushed >> (i - start) & 1 == 0 {
             continue;
         }
-        for &entry in &list.gather[list.gather_offsets[i]..list.gather_offsets[i + 1]] {
-            prefetch(&lines[(entry & !AS_PARTNER) as usize]);
+        for &pair in &list.by_partner[offsets[i]..offsets[i + 1]] {
+            prefetch(&lines[pair as usize]);
         }
     }
 }
