@@ -2412,12 +2412,15 @@ fn particle_pass(
             if free {
                 work.carried = chunk.next;
             }
-            for lane in 0..len {
+            // The chunk's words as one slice: through `own`, each store
+            // loaded the vector's pointer and length again and checked.
+            let chunk_words = &mut own.kinematics[start..start + len];
+            for (lane, words) in chunk_words.iter_mut().enumerate() {
                 let i = start + lane;
                 let c = &*chunk;
                 if kick_after && !drift_ahead {
-                    own.set_kinematics(i, 1, lane_of(&work.velocity, lane));
-                    own.set_kinematics(i, 2, lane_of(&work.omega, lane));
+                    words[3..6].copy_from_slice(&lane_of(&work.velocity, lane));
+                    words[6..9].copy_from_slice(&lane_of(&work.omega, lane));
                 }
                 if stats.bad.is_none() && !c.finite[lane] {
                     stats.bad = Some(i);
@@ -2431,7 +2434,7 @@ fn particle_pass(
                 if kick_after && drift_ahead {
                     if !free {
                         for (field, values) in c.next.iter().enumerate() {
-                            own.set_kinematics(i, field, lane_of(values, lane));
+                            words[3 * field..3 * field + 3].copy_from_slice(&lane_of(values, lane));
                         }
                     }
                     stats.moved_sq = stats.moved_sq.max(c.moved_sq[lane]);
@@ -2684,12 +2687,16 @@ fn gather_and_plate(
     let material = team.material;
     let constants = team.constants;
     let mu_r = material.rolling_friction;
-    // The plate batch's view of the chunk: its first particle in the
-    // worker's arrays, and the radii from its first slot on.
-    let (first, radius) = (start - own.range.start, &team.radius[start..]);
+    // The plate batch's view of the chunk: its plate histories, and the
+    // radii from its first slot on. The worker's arrays as slices, taken
+    // once: through `own`, each access loaded a vector's pointer again.
+    let first = start - own.range.start;
+    let radius = &team.radius[start..];
+    let lines: &[Line] = own.lines;
+    let kinematics = &own.kinematics[start..start + len];
+    let wall_history = &mut own.wall_history[first..first + len];
     for lane in 0..len {
         let i = start + lane;
-        let k = i - own.range.start;
         let r = team.radius[i];
         let mut total_count = 0u32;
         // Pairs apart are summed too, as zeros (see `PairRecords::output`):
@@ -2708,7 +2715,7 @@ fn gather_and_plate(
         let roll_scale = mu_r * r;
         let mut sums = [0.0f64; 7];
         for &entry in &list.gather[entries] {
-            let line = &own.lines[(entry & !AS_PARTNER) as usize];
+            let line = &lines[(entry & !AS_PARTNER) as usize];
             let sign = if entry & AS_PARTNER != 0 { -1.0 } else { 1.0 };
             let factor = [sign, sign, sign, r, r, r, roll_scale];
             for k in 0..7 {
@@ -2719,9 +2726,10 @@ fn gather_and_plate(
         let mut total_f = [sums[0], sums[1], sums[2]];
         let total_t = [sums[3], sums[4], sums[5]];
         let total_roll = sums[6];
-        let x = own.kinematics_of(i, 0);
-        let v = own.kinematics_of(i, 1);
-        let w = own.kinematics_of(i, 2);
+        let words = &kinematics[lane];
+        let x = [words[0], words[1], words[2]];
+        let v = [words[3], words[4], words[5]];
+        let w = [words[6], words[7], words[8]];
         let gap = x[1] - r;
         // Van der Waals with the plate (sphere-plane limit of 2.7).
         let mut plate_attraction = 0.0;
@@ -2744,16 +2752,16 @@ fn gather_and_plate(
             let overlap = -gap;
             overlap_ratio = overlap / r;
             let pair = super::PairConstants::of_wall(r, team.mass[i], &constants);
-            plate.queue(lane, v, w, r, overlap, plate_attraction, own.wall_history[k], &pair);
+            plate.queue(lane, v, w, r, overlap, plate_attraction, wall_history[lane], &pair);
             if plate.len == lanes::LANES {
-                plate.drain(law, first, own.wall_history, s, radius, &material);
+                plate.drain(law, wall_history, s, radius, &material);
             }
         } else {
-            own.wall_history[k] = [0.0; 3];
+            wall_history[lane] = [0.0; 3];
         }
         c.wall_overlap_ratio[lane] = overlap_ratio;
     }
-    plate.drain(law, first, own.wall_history, s, radius, &material);
+    plate.drain(law, wall_history, s, radius, &material);
 }
 
 /// Plate contacts of a chunk waiting for their contact law, run
@@ -2811,12 +2819,11 @@ impl PlateBatch {
     }
 
     /// Runs the queued contacts' law and adds their forces to the chunk's
-    /// sums; `first` is the chunk's first particle in the worker's arrays,
-    /// `radius` the radii from the chunk's first slot on.
+    /// sums; `wall_history` holds the chunk's plate histories and `radius`
+    /// the radii from the chunk's first slot on.
     fn drain(
         &mut self,
         law: &lanes::LawConstants,
-        first: usize,
         wall_history: &mut [[f64; 3]],
         s: &mut ChunkState,
         radius: &[f64],
@@ -2830,7 +2837,7 @@ impl PlateBatch {
         let out = &self.output;
         for (q, &lane) in self.lanes[..self.len].iter().enumerate() {
             let r = radius[lane];
-            wall_history[first + lane] = [out.history[0][q], out.history[1][q], out.history[2][q]];
+            wall_history[lane] = [out.history[0][q], out.history[1][q], out.history[2][q]];
             let normal_force = out.normal_force[q];
             let tangential = [out.tangential[0][q], out.tangential[1][q], out.tangential[2][q]];
             let twist = scale(cross(PLATE_NORMAL, tangential), r);
@@ -3316,10 +3323,10 @@ mod tests {
                     expected.push(Some((f, t, roll, scalar_history)));
                     plate.queue(lane, v, w, r, overlap, attraction, history[lane], &pair);
                     if plate.len == lanes::LANES {
-                        plate.drain(&law, 0, &mut history, &mut state, &radius, &material);
+                        plate.drain(&law, &mut history, &mut state, &radius, &material);
                     }
                 }
-                plate.drain(&law, 0, &mut history, &mut state, &radius, &material);
+                plate.drain(&law, &mut history, &mut state, &radius, &material);
                 for (lane, want) in expected.iter().enumerate() {
                     let Some((f, t, roll, h)) = want else {
                         assert_eq!(state.contacts[lane], 2, "lane {lane} is off the plate");
