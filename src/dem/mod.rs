@@ -452,6 +452,11 @@ pub struct Simulation {
     tile_from_pairs: usize,
     /// Groups of particles stepped in tiles so far (see `team::Tiles`).
     tiled_groups: u64,
+    /// Whether the workers step their free chunks ahead at every barrier
+    /// (see `team::Team::step_ahead_eagerly`); tests set it.
+    step_ahead_eagerly: bool,
+    /// Free chunks' blocks stepped ahead at the barriers so far.
+    blocks_stepped_ahead: u64,
     /// How each list's skin is chosen.
     skin_rule: SkinRule,
     /// The step from whose drift on the current list serves (0 for the
@@ -790,6 +795,8 @@ impl Simulation {
             reference_drift: team::ReferenceDrift::default(),
             tile_from_pairs: team::TILE_FROM_PAIRS,
             tiled_groups: 0,
+            step_ahead_eagerly: false,
+            blocks_stepped_ahead: 0,
             skin_rule,
             list_from_step: 0,
             worker_speeds: Vec::new(),
@@ -944,6 +951,7 @@ impl Simulation {
                 threads,
                 keep_every_pass,
                 tile_from_pairs: self.tile_from_pairs,
+                step_ahead_eagerly: self.step_ahead_eagerly,
                 resplit_at_step: if split_by_speed {
                     clock.steps.saturating_add(self.resplit_steps)
                 } else {
@@ -983,6 +991,7 @@ impl Simulation {
             self.timing.free_particle_steps += times.free_particle_steps;
             self.timing.gathered_particle_steps += times.gathered_particle_steps;
             self.tiled_groups += times.tiled_groups;
+            self.blocks_stepped_ahead += times.blocks_stepped_ahead;
             if split_by_speed && after.steps >= steps_before + SPEED_FROM_STEPS && particle_ns.len() == threads {
                 self.worker_speeds = measured_speeds(&self.neighbours, &ranges, &particle_ns, &self.worker_speeds);
             }

@@ -450,6 +450,14 @@ impl SpinBarrier {
     }
 
     fn wait(&self) {
+        self.wait_doing(|| false);
+    }
+
+    /// [`SpinBarrier::wait`], doing `work` while the others have not all
+    /// arrived, one unit a call, until it says there is no more (a unit
+    /// begun is finished, so the worker may leave a little late).
+    #[inline]
+    fn wait_doing(&self, mut work: impl FnMut() -> bool) {
         if self.threads <= 1 {
             return;
         }
@@ -459,8 +467,11 @@ impl SpinBarrier {
             self.generation.fetch_add(1, Ordering::Release);
         } else {
             let mut spins = 0u32;
+            let mut more = true;
             while self.generation.load(Ordering::Acquire) == generation {
-                if spins < 20_000 {
+                if more {
+                    more = work();
+                } else if spins < 20_000 {
                     std::hint::spin_loop();
                     spins += 1;
                 } else {
@@ -545,6 +556,9 @@ pub(super) struct PhaseTimes {
     /// Groups of particles stepped right after their tiles of the pair
     /// pass (see [`Tiles`]), summed over the steps.
     pub tiled_groups: u64,
+    /// Free chunks' blocks stepped ahead at the barriers (see
+    /// [`step_ahead_while_waiting`]).
+    pub blocks_stepped_ahead: u64,
     /// Listed pairs screened, summed over the steps.
     pub listed_pair_steps: u64,
     /// Of those, the touching ones put through the contact law.
@@ -562,6 +576,7 @@ impl PhaseTimes {
         self.wait_ns += other.wait_ns;
         self.build_ns += other.build_ns;
         self.tiled_groups += other.tiled_groups;
+        self.blocks_stepped_ahead += other.blocks_stepped_ahead;
         self.listed_pair_steps += other.listed_pair_steps;
         self.touching_pair_steps += other.touching_pair_steps;
         self.free_particle_steps += other.free_particle_steps;
@@ -775,6 +790,11 @@ pub(super) struct Team<'a> {
     pub keep_every_pass: bool,
     /// See [`TILE_FROM_PAIRS`].
     pub tile_from_pairs: usize,
+    /// Whether a worker steps all its free chunks' next blocks ahead at
+    /// every barrier before it arrives, not only while it waits (see
+    /// [`step_ahead_while_waiting`]): for the tests, which check that the
+    /// blocks stepped ahead change no bit.
+    pub step_ahead_eagerly: bool,
     /// A run's segment that reaches this step without a list build ends
     /// there ([`End::Resplit`]), so that the workers' split follows their
     /// speeds (see [`run_segment`]); `u64::MAX` for never.
@@ -1209,6 +1229,43 @@ fn steps(
     // drifts of the first state of the free chunks' current block.
     let mut free_passes = 0;
     let mut block_drifts = 0;
+    // Whether the worker steps its free chunks ahead at the barriers.
+    let mut step_ahead = false;
+    // A barrier's wait in a run's steps: while the others have not all
+    // arrived, the worker steps its free chunks' next block ahead (see
+    // `step_ahead_while_waiting`), once its free chunks have taken a block
+    // (a tiled pass steps some chunks before its barrier, so not there).
+    macro_rules! wait_stepping_ahead {
+        () => {{
+            if step_ahead && free_passes >= 1 {
+                let range = own.range.clone();
+                let next_block_drifts = block_drifts + FREE_BLOCK as u64;
+                let PassScratch { chunk, padded, .. } = &mut *pass_scratch;
+                let mut stepped = 0;
+                let mut step = || {
+                    let one = step_ahead_while_waiting(
+                        team,
+                        &range,
+                        states,
+                        free_sums,
+                        (&mut *chunk, &mut *padded),
+                        next_block_drifts,
+                    );
+                    stepped += u64::from(one);
+                    one
+                };
+                if team.step_ahead_eagerly {
+                    while step() {}
+                    shared.barrier.wait();
+                } else {
+                    shared.barrier.wait_doing(step);
+                }
+                times.blocks_stepped_ahead += stepped;
+            } else {
+                shared.barrier.wait();
+            }
+        }};
+    }
     loop {
         if at == Start::Drift {
             let moved = kick_and_drift(shared, own, clock.steps + 1);
@@ -1320,7 +1377,7 @@ fn steps(
             times.touching_pair_steps += batch.touching;
         }
         (batch.listed, batch.touching) = (0, 0);
-        shared.barrier.wait();
+        wait_stepping_ahead!();
         times.wait_ns += lap(&mut mark);
         for &pair in &line_imports {
             // A line that was silent and is still silent needs no copy.
@@ -1347,6 +1404,9 @@ fn steps(
 
         if carried && free_passes.is_multiple_of(FREE_BLOCK) {
             block_drifts = drifts_ahead;
+            // The blocks stepped ahead are this pass's to take; the next
+            // block's go from the first chunk again.
+            free_sums.ahead_cursor = 0;
         }
         // Gather, plate, field, second half kick: the particles not done
         // after their tiles (all of them when not tiled).
@@ -1364,6 +1424,11 @@ fn steps(
         }
         own.publish(team.kinematics, exports.iter().copied());
         free_passes += usize::from(carried);
+        if !carried && kick_after && drift_ahead {
+            // The first pass has said which chunks are free.
+            step_ahead =
+                tiles.is_none() && own.range.len() <= STEP_AHEAD_MAX_SLOTS && free_sums.free.iter().any(|&free| free);
+        }
         carried = kick_after && drift_ahead;
         *passed = true;
         let slot = &shared.slots[me];
@@ -1374,7 +1439,7 @@ fn steps(
         slot.bad.store(stats.bad.map_or(0, |b| b as u64 + 1), RELAXED);
         store_f64(&slot.moved_sq, stats.moved_sq);
         times.particle_ns += lap(&mut mark);
-        shared.barrier.wait();
+        wait_stepping_ahead!();
         times.wait_ns += lap(&mut mark);
         if drift_ahead {
             drifted = true;
@@ -2237,6 +2302,23 @@ const FREE_BLOCK: usize = 8;
 struct FreeSums {
     /// Whether each chunk is free in this segment (set by its first pass).
     free: Vec<bool>,
+    /// The current block's sums.
+    block: BlockSums,
+    /// The next block's, for the chunks that stepped it ahead while their
+    /// worker waited at a barrier (see [`step_ahead_while_waiting`]):
+    /// those chunks are marked in `ahead_done`, and their carried state at
+    /// the next block's start is kept in `ahead_start` (their carried state
+    /// itself is then at the next block's end).
+    ahead: BlockSums,
+    ahead_start: Vec<[[[f64; CHUNK]; 3]; 3]>,
+    ahead_done: Vec<bool>,
+    /// The first chunk that may not have stepped its next block ahead yet.
+    ahead_cursor: usize,
+}
+
+/// Each step's sums of a block of free chunks, by the step's place in the
+/// block and then by chunk (see [`FreeSums`]).
+struct BlockSums {
     kinetic: [Vec<[f64; CHUNK]>; FREE_BLOCK],
     speed_sq: [Vec<f64>; FREE_BLOCK],
     moved_sq: [Vec<f64>; FREE_BLOCK],
@@ -2244,15 +2326,39 @@ struct FreeSums {
     bad: [Vec<u8>; FREE_BLOCK],
 }
 
-impl FreeSums {
-    fn new(chunks: usize) -> FreeSums {
-        FreeSums {
-            free: vec![false; chunks],
+impl BlockSums {
+    fn new(chunks: usize) -> BlockSums {
+        BlockSums {
             kinetic: std::array::from_fn(|_| vec![[0.0; CHUNK]; chunks]),
             speed_sq: std::array::from_fn(|_| vec![0.0; chunks]),
             moved_sq: std::array::from_fn(|_| vec![0.0; chunks]),
             bad: std::array::from_fn(|_| vec![0; chunks]),
         }
+    }
+}
+
+impl FreeSums {
+    fn new(chunks: usize) -> FreeSums {
+        FreeSums {
+            free: vec![false; chunks],
+            block: BlockSums::new(chunks),
+            ahead: BlockSums::new(chunks),
+            ahead_start: vec![[[[0.0; CHUNK]; 3]; 3]; chunks],
+            ahead_done: vec![false; chunks],
+            ahead_cursor: 0,
+        }
+    }
+
+    /// Makes chunk `c`'s block stepped ahead the current one: its sums.
+    fn take_ahead(&mut self, c: usize) {
+        let (block, ahead) = (&mut self.block, &self.ahead);
+        for step in 0..FREE_BLOCK {
+            block.kinetic[step][c] = ahead.kinetic[step][c];
+            block.speed_sq[step][c] = ahead.speed_sq[step][c];
+            block.moved_sq[step][c] = ahead.moved_sq[step][c];
+            block.bad[step][c] = ahead.bad[step][c];
+        }
+        self.ahead_done[c] = false;
     }
 }
 
@@ -2353,30 +2459,37 @@ fn particle_pass(
             let offset = passes % FREE_BLOCK;
             if offset == 0 {
                 let still = !free_turns(state, len);
-                let ChunkState {
-                    carried, block_start, ..
-                } = state;
-                copy_carried(block_start, carried, still);
-                advance_free(
-                    team,
-                    drifts_ahead,
-                    (c, start, len),
-                    chunk,
-                    state,
-                    sums,
-                    padded,
-                    FREE_BLOCK,
-                );
+                if sums.ahead_done[c] {
+                    // Stepped ahead while the worker waited: the same
+                    // steps, already taken.
+                    copy_carried(&mut state.block_start, &sums.ahead_start[c], still);
+                    sums.take_ahead(c);
+                } else {
+                    let ChunkState {
+                        carried, block_start, ..
+                    } = state;
+                    copy_carried(block_start, carried, still);
+                    advance_free(
+                        team,
+                        drifts_ahead,
+                        (c, start, len),
+                        chunk,
+                        state,
+                        &mut sums.block,
+                        padded,
+                        FREE_BLOCK,
+                    );
+                }
             }
-            let bad = sums.bad[offset][c];
+            let bad = sums.block.bad[offset][c];
             if stats.bad.is_none() && bad > 0 {
                 stats.bad = Some(start + usize::from(bad) - 1);
             }
-            for kinetic in &sums.kinetic[offset][c][..len] {
+            for kinetic in &sums.block.kinetic[offset][c][..len] {
                 group_kinetic += kinetic;
             }
-            stats.max_speed_sq = stats.max_speed_sq.max(sums.speed_sq[offset][c]);
-            stats.moved_sq = stats.moved_sq.max(sums.moved_sq[offset][c]);
+            stats.max_speed_sq = stats.max_speed_sq.max(sums.block.speed_sq[offset][c]);
+            stats.moved_sq = stats.moved_sq.max(sums.block.moved_sq[offset][c]);
         } else {
             // The pair pass is over for every chunk of this part, so a next
             // chunk within it has its final marks, kept for its turn (past
@@ -2499,7 +2612,7 @@ fn advance_free(
     (c, start, len): (usize, usize, usize),
     chunk: &mut Chunk,
     state: &mut ChunkState,
-    sums: &mut FreeSums,
+    sums: &mut BlockSums,
     padded: &mut PaddedProps,
     steps: usize,
 ) {
@@ -2521,6 +2634,63 @@ fn advance_free(
     }
 }
 
+/// The most particles a worker may have for it to step its free chunks
+/// ahead while it waits (see [`step_ahead_while_waiting`]). On the
+/// benchmark fall at N = 28000 (14,000 a worker on 2 threads), where the
+/// chunks' states are beyond L2 and the waits were short (0.11-0.17
+/// worker-s of a 20000-step run), stepping ahead made the run 0.92 as fast
+/// (4 ABBA pairs), and one step at a time instead of a block 0.90-0.94;
+/// at N = 3500 (1,750 a worker) it gave 1.0455 (6 pairs).
+const STEP_AHEAD_MAX_SLOTS: usize = 4096;
+
+/// One unit of work for a worker waiting at a barrier (see
+/// [`SpinBarrier::wait_doing`]): the next free chunk's next block of
+/// steps, taken ahead from its carried state at the current block's end
+/// into [`FreeSums::ahead`], so that the block's first pass finds it done.
+/// `next_block_drifts` is that block's first drift. Free particles meet
+/// nothing and nobody reads them, so the steps are the same whenever they
+/// are taken, bit for bit; a segment that ends first puts the carried state
+/// back ([`catch_up_free`]). Returns whether it stepped a chunk.
+///
+/// Why: on two threads the worker with more of the cloud took its free
+/// chunks' blocks at every eighth pass, and the other waited for it there,
+/// while at the other passes it waited for the other (the benchmark fall,
+/// N = 3500: 0.17 and 0.27 worker-s of waiting in a 4.6 s run).
+fn step_ahead_while_waiting(
+    team: &Team<'_>,
+    range: &Range<usize>,
+    states: &mut [ChunkState],
+    sums: &mut FreeSums,
+    (chunk, padded): (&mut Chunk, &mut PaddedProps),
+    next_block_drifts: u64,
+) -> bool {
+    while sums.ahead_cursor < states.len() {
+        let c = sums.ahead_cursor;
+        sums.ahead_cursor += 1;
+        if !sums.free[c] || sums.ahead_done[c] {
+            continue;
+        }
+        let start = range.start + c * CHUNK;
+        let len = (range.end - start).min(CHUNK);
+        let state = &mut states[c];
+        let still = !free_turns(state, len);
+        copy_carried(&mut sums.ahead_start[c], &state.carried, still);
+        advance_free(
+            team,
+            next_block_drifts,
+            (c, start, len),
+            chunk,
+            state,
+            &mut sums.ahead,
+            padded,
+            FREE_BLOCK,
+        );
+        sums.ahead_done[c] = true;
+        return true;
+    }
+    false
+}
+
 /// Brings the worker's free chunks back from the steps they took ahead to
 /// the step of their `passes`-th pass from the carried state (counted from
 /// one in the segment), where the segment ends: from the state at the
@@ -2534,19 +2704,25 @@ fn catch_up_free(
     passes: usize,
     block_drifts: u64,
 ) {
+    let range = own.range.clone();
     let Some(last) = passes.checked_sub(1) else {
         return;
     };
     let offset = last % FREE_BLOCK;
-    if offset == FREE_BLOCK - 1 {
+    // A chunk that stepped its next block ahead (see
+    // `step_ahead_while_waiting`) holds that block's end, in its carried
+    // and its full-step state: it takes this block's steps again even if
+    // the segment ends at the block's last.
+    let any_ahead = sums.ahead_done.iter().any(|&done| done);
+    if offset == FREE_BLOCK - 1 && !any_ahead {
         return;
     }
     let team = &shared.team;
     let mut chunk = Chunk::default();
     let mut padded = PaddedProps::default();
-    let range = own.range.clone();
     for (c, (state, start)) in states.iter_mut().zip(range.clone().step_by(CHUNK)).enumerate() {
-        if sums.free[c] {
+        let ahead = std::mem::take(&mut sums.ahead_done[c]);
+        if sums.free[c] && (offset < FREE_BLOCK - 1 || ahead) {
             let len = (range.end - start).min(CHUNK);
             let still = !free_turns(state, len);
             let ChunkState {
@@ -2559,7 +2735,7 @@ fn catch_up_free(
                 (c, start, len),
                 &mut chunk,
                 state,
-                sums,
+                &mut sums.block,
                 &mut padded,
                 offset + 1,
             );

@@ -925,6 +925,38 @@ fn a_pass_in_tiles_gives_the_bits_of_one_pass() {
     }
 }
 
+/// A worker that waits at a barrier steps its free chunks' next block
+/// ahead meanwhile (see `team::step_ahead_while_waiting`). A free particle
+/// meets nothing, so its steps are the same operations on the same values
+/// whenever they are taken, and a segment that ends inside a block (or at
+/// its last step, with the next block already taken) takes the block's
+/// steps again from its start: nothing may change by a bit, neither the
+/// state nor the reported energies. With the blocks stepped ahead at every
+/// barrier (not only while waiting, which depends on the timing), on one,
+/// two and three workers, against one worker that never steps ahead.
+#[test]
+fn free_blocks_stepped_ahead_at_the_barriers_change_no_bit() {
+    let run = |threads: usize, eagerly: bool| {
+        on_small_scene(threads, |sim| {
+            sim.step_ahead_eagerly = eagerly;
+            let energies = run_energies(sim, 3000);
+            assert!(sim.neighbours.builds > 5, "segments end inside blocks");
+            (state_and_histories(sim), energies, sim.blocks_stepped_ahead)
+        })
+    };
+    let (plain, plain_energies, none) = run(1, false);
+    assert_eq!(none, 0, "one worker never waits, so steps nothing ahead");
+    for threads in [1, 2, 3] {
+        let (state, energies, blocks) = run(threads, true);
+        assert!(blocks > 1000, "{blocks} blocks stepped ahead on {threads} threads");
+        assert!(
+            state == plain,
+            "state differs with blocks stepped ahead, {threads} threads"
+        );
+        assert_eq!(energies, plain_energies, "{threads} threads");
+    }
+}
+
 /// The kinetic energy a run reports every 100 steps (bits), on `threads`.
 fn kinetic_history(threads: usize) -> Vec<u64> {
     on_small_scene(threads, |sim| {
