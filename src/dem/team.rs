@@ -1428,6 +1428,9 @@ fn steps(
             // The first pass has said which chunks are free.
             step_ahead =
                 tiles.is_none() && own.range.len() <= STEP_AHEAD_MAX_SLOTS && free_sums.free.iter().any(|&free| free);
+            if step_ahead {
+                free_sums.with_ahead();
+            }
         }
         carried = kick_after && drift_ahead;
         *passed = true;
@@ -2342,11 +2345,20 @@ impl FreeSums {
         FreeSums {
             free: vec![false; chunks],
             block: BlockSums::new(chunks),
-            ahead: BlockSums::new(chunks),
-            ahead_start: vec![[[[0.0; CHUNK]; 3]; 3]; chunks],
+            // Made only for a worker that steps ahead (`with_ahead`): a
+            // segment's scratch is made afresh, and a fall has hundreds.
+            ahead: BlockSums::new(0),
+            ahead_start: Vec::new(),
             ahead_done: vec![false; chunks],
             ahead_cursor: 0,
         }
+    }
+
+    /// Makes the buffers of the blocks stepped ahead.
+    fn with_ahead(&mut self) {
+        let chunks = self.free.len();
+        self.ahead = BlockSums::new(chunks);
+        self.ahead_start = vec![[[[0.0; CHUNK]; 3]; 3]; chunks];
     }
 
     /// Makes chunk `c`'s block stepped ahead the current one: its sums.
